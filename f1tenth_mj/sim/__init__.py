@@ -1,0 +1,1 @@
+"""Simulators of one car on one track, behind one interface (`base.Simulator`)."""

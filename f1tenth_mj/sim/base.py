@@ -1,0 +1,110 @@
+"""The interface both simulators implement, and the state they report."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+
+import numpy as np
+
+from f1tenth_mj.vehicle import VehicleParams
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Rates and sensors shared by both simulators."""
+
+    control_dt: float = 0.01
+    """Period of the speed and steering loops (s): the paper's time step."""
+    physics_dt: float = 0.002
+    """MuJoCo integration step (s); a divisor of control_dt."""
+    planner_every: int = 10
+    """Control steps per planner decision (10 Hz with the defaults)."""
+    num_beams: int = 10
+    """Range-finder beams, equally spaced over fov."""
+    fov: float = np.pi
+    """Angle covered by the beams, centred on the heading (rad)."""
+    max_range: float = 4.0
+    """Range of the beams (m); a miss reads this value."""
+    num_obstacles: tuple[int, int] = (3, 4)
+    """Inclusive range of obstacles per episode when obstacles are on."""
+    obstacle_size: float = 0.6
+    """Side of the square obstacles (m)."""
+
+    def __post_init__(self):
+        steps = self.control_dt / self.physics_dt
+        if self.physics_dt <= 0 or abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f"physics_dt={self.physics_dt} must divide control_dt={self.control_dt}")
+        if self.planner_every < 1:
+            raise ValueError(f"planner_every must be >= 1, got {self.planner_every}")
+        if not 1 <= self.num_beams <= 4096:
+            raise ValueError(f"num_beams must be in [1, 4096], got {self.num_beams}")
+        if not 0 < self.fov <= 2 * np.pi:
+            raise ValueError(f"fov must be in (0, 2 pi], got {self.fov}")
+
+    @property
+    def beam_angles(self) -> np.ndarray:
+        """Beam directions relative to the heading (rad), left of the car positive."""
+        if self.num_beams == 1:
+            return np.zeros(1)
+        return np.linspace(-self.fov / 2, self.fov / 2, self.num_beams)
+
+
+@dataclasses.dataclass
+class SimState:
+    """What a simulator reports after a reset or a step."""
+
+    time: float
+    """Simulated time since reset (s)."""
+    pose: np.ndarray
+    """(x, y, yaw) of the centre of gravity in the world frame (m, m, rad)."""
+    speed: float
+    """Longitudinal speed in the body frame (m/s)."""
+    lateral_speed: float
+    """Lateral speed in the body frame (m/s), zero in the kinematic model's rear axle frame."""
+    yaw_rate: float
+    """Yaw rate (rad/s)."""
+    steering: float
+    """Bicycle-model steering angle (rad)."""
+    slip_angle: float
+    """Side-slip angle of the centre of gravity, atan2(lateral, longitudinal speed) (rad)."""
+    ranges: np.ndarray
+    """Range-finder readings (m), one per beam of SimConfig."""
+    s: float
+    """Arc length of the centre-line projection (m)."""
+    lateral_offset: float
+    """Signed distance from the centre line, left positive (m)."""
+    heading_error: float
+    """Yaw minus the centre line's heading, wrapped to [-pi, pi) (rad)."""
+    progress: float
+    """Signed distance driven along the centre line since reset (m)."""
+    laps: int
+    """Laps completed since reset."""
+    lap_times: tuple[float, ...]
+    """Time of each completed lap (s)."""
+    crashed: bool
+    """The car touched a wall or an obstacle."""
+    physics_failure: bool
+    """The physics diverged (NaN, or a MuJoCo warning); the state is not trustworthy."""
+
+
+class Simulator(abc.ABC):
+    """A car on a track: reset it, step it with (speed, steering) references, read its state."""
+
+    def __init__(self, track, params: VehicleParams | None = None, config: SimConfig | None = None):
+        self.track = track
+        self.params = params or VehicleParams()
+        self.config = config or SimConfig()
+
+    @abc.abstractmethod
+    def reset(self, pose=None, obstacles=None) -> SimState:
+        """Place the car at pose (default the track's start pose) at rest, with obstacles ((K, 3) x, y, yaw of square centres, or None)."""
+
+    @abc.abstractmethod
+    def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
+        """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
+
+    @property
+    @abc.abstractmethod
+    def state(self) -> SimState:
+        """The state after the last reset or step."""
