@@ -1,0 +1,269 @@
+"""A closed curve resampled evenly, and the one projection of points onto it that everything uses."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+from scipy.spatial import cKDTree
+
+# Nearest vertices whose two adjacent segments are searched for the nearest segment; more than one so that
+# a point about equally far from two stretches of the line still finds the nearer one.
+_CANDIDATES = 4
+# Arc length (m) either side of a segment within which the single-point descent must find the nearest
+# segment; points up to about this far from the line take the fast path.
+_WINDOW = 3.0
+# Most segments the single-point descent walks before handing over to the tree search.
+_MAX_WALK = 32
+# Most cells of the seed grid of the single-point descent, and its smallest cell side (m).
+_GRID_CELLS = 250_000
+_GRID_MIN_CELL = 0.2
+# Spline samples per output vertex when measuring the arc length of the fitted curve.
+_FINE = 8
+
+
+class Projection(NamedTuple):
+    """Where points fall on a line: arc length, signed lateral offset (left positive), line heading."""
+
+    s: float | np.ndarray
+    offset: float | np.ndarray
+    heading: float | np.ndarray
+
+
+def _wrap_angle(angle):
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _closed_points(xy) -> np.ndarray:
+    """Validated (M, 2) points of a closed curve without a repeated end point or repeated vertices."""
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"a closed line needs points of shape (M, 2), got {xy.shape}")
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("a closed line needs finite points, got NaN or infinity")
+    step = np.linalg.norm(np.diff(xy, axis=0, append=xy[:1]), axis=1)
+    xy = xy[step > 1e-12]
+    if len(xy) < 4:
+        raise ValueError(f"a closed line needs at least 4 distinct points, got {len(xy)}")
+    return xy
+
+
+class ClosedLine:
+    """A closed curve (no repeated end point) fitted with a periodic cubic spline and resampled evenly.
+
+    `spacing` is the vertex spacing in metres (None keeps the number of input points); `smoothing` is the
+    standard deviation in metres of a Gaussian applied along the curve before fitting (0 interpolates).
+    """
+
+    def __init__(self, xy, spacing: float | None = None, smoothing: float = 0.0):
+        xy = _closed_points(xy)
+        if spacing is not None and not (np.isfinite(spacing) and spacing > 0):
+            raise ValueError(f"spacing must be a positive number of metres, got {spacing!r}")
+        if not (np.isfinite(smoothing) and smoothing >= 0):
+            raise ValueError(f"smoothing must be a non-negative number of metres, got {smoothing!r}")
+        count = len(xy)
+        if smoothing > 0:
+            xy = _smooth(xy, smoothing)
+        spline = _periodic_spline(xy)
+        total = spline.x[-1]
+        fine_u = np.linspace(0.0, total, _FINE * max(count, len(xy)) + 1)
+        fine = spline(fine_u)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
+        if spacing is not None:
+            count = max(int(round(arc[-1] / spacing)), 4)
+        u = np.interp(np.linspace(0.0, arc[-1], count, endpoint=False), arc, fine_u)
+        d1, d2 = spline(u, 1), spline(u, 2)
+
+        self.xy: np.ndarray = spline(u)
+        """Vertices (N, 2), evenly spaced, s = 0 at the first."""
+        self.heading: np.ndarray = np.arctan2(d1[:, 1], d1[:, 0])
+        """Direction of travel (N,) at the vertices, radians counter-clockwise from +x."""
+        self.curvature: np.ndarray = np.cross(d1, d2) / np.linalg.norm(d1, axis=1) ** 3
+        """Signed curvature (N,) in 1/m, positive where the line turns left."""
+        self.normals: np.ndarray = np.stack([-np.sin(self.heading), np.cos(self.heading)], axis=1)
+        """Unit normals (N, 2), pointing left of the direction of travel."""
+        self._segments = np.roll(self.xy, -1, axis=0) - self.xy
+        self._segment_lengths = np.linalg.norm(self._segments, axis=1)
+        self._segment_sq = self._segment_lengths**2
+        self._heading_steps = _wrap_angle(np.roll(self.heading, -1) - self.heading)
+        self.s: np.ndarray = np.concatenate([[0.0], np.cumsum(self._segment_lengths[:-1])])
+        """Arc length (N,) of the vertices along the polyline through them."""
+        self.length: float = float(self._segment_lengths.sum())
+        """Length of the closed polyline (m)."""
+        self._tree = cKDTree(self.xy)
+        self._k = min(_CANDIDATES, len(self.xy))
+        # Plain-float copies for the single-point path, where numpy's per-call overhead would dominate.
+        self._xy_list = self.xy.tolist()
+        self._segment_list = self._segments.tolist()
+        self._segment_sq_list = self._segment_sq.tolist()
+        self._segment_length_list = self._segment_lengths.tolist()
+        self._s_list = self.s.tolist()
+        self._heading_list = self.heading.tolist()
+        self._heading_step_list = self._heading_steps.tolist()
+        self._safe_sq = _safe_radii(self)
+        self._grid = None  # built on the first single-point projection
+
+    def __len__(self) -> int:
+        """Number of vertices."""
+        return len(self.xy)
+
+    def __repr__(self) -> str:
+        return f"ClosedLine(vertices={len(self)}, length={self.length:.3f} m)"
+
+    def project(self, points) -> Projection:
+        """Arc length, signed offset (left positive) and line heading of one point (2,) or a batch (M, 2)."""
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape == (2,):
+            return self._project_one(float(points[0]), float(points[1]))
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise ValueError(f"project needs a point (2,) or points (M, 2), got shape {points.shape}")
+        n = len(self.xy)
+        _, nearest = self._tree.query(points, k=self._k)
+        nearest = nearest.reshape(len(points), -1)
+        segments = np.concatenate([nearest, (nearest - 1) % n], axis=1)
+        start = self.xy[segments]
+        direction = self._segments[segments]
+        rel = points[:, None, :] - start
+        t = np.clip(np.einsum("mkj,mkj->mk", rel, direction) / self._segment_sq[segments], 0.0, 1.0)
+        gap = rel - t[..., None] * direction
+        best = np.argmin(np.einsum("mkj,mkj->mk", gap, gap), axis=1)
+        rows = np.arange(len(points))
+        segment, t, gap = segments[rows, best], t[rows, best], gap[rows, best]
+        direction = direction[rows, best]
+        side = np.sign(direction[:, 0] * gap[:, 1] - direction[:, 1] * gap[:, 0])
+        s = (self.s[segment] + t * self._segment_lengths[segment]) % self.length
+        heading = _wrap_angle(self.heading[segment] + t * self._heading_steps[segment])
+        return Projection(s, side * np.linalg.norm(gap, axis=1), heading)
+
+    def _project_one(self, x: float, y: float) -> Projection:
+        """The single-point projection: a local descent in plain floats, the tree search where unsure."""
+        found = self._descend(x, y)
+        if found is None:
+            batch = self.project(np.array([[x, y]]))
+            return Projection(float(batch.s[0]), float(batch.offset[0]), float(batch.heading[0]))
+        dist2, i, t, cross = found
+        s = (self._s_list[i] + t * self._segment_length_list[i]) % self.length
+        heading = (self._heading_list[i] + t * self._heading_step_list[i] + math.pi) % (2 * math.pi) - math.pi
+        return Projection(s, math.copysign(math.sqrt(dist2), cross) if cross else 0.0, heading)
+
+    def _descend(self, x: float, y: float):
+        """(squared distance, segment, fraction, cross product) of the nearest segment, or None if unsure.
+
+        The descent starts at the grid cell's nearest vertex and walks along the line while the distance
+        falls; the answer is certain when the point is closer than the segment's safe radius: nearer than
+        half the gap to any other stretch of the line and inside the local radius of curvature.
+        """
+        if self._grid is None:
+            self._grid = _SeedGrid(self)
+        i = self._grid.seed(x, y)
+        if i < 0:
+            return None
+        n = len(self._xy_list)
+        best = self._gap(i, x, y)
+        for direction in (1, -1):
+            moved = False
+            for _ in range(_MAX_WALK):
+                j = (i + direction) % n
+                candidate = self._gap(j, x, y)
+                if candidate[0] >= best[0]:
+                    break
+                i, best, moved = j, candidate, True
+            else:
+                return None
+            if moved:
+                break
+        if best[0] >= self._safe_sq[i]:
+            return None
+        return best[0], i, best[1], best[2]
+
+    def _gap(self, i: int, x: float, y: float) -> tuple[float, float, float]:
+        """(squared distance, fraction along, cross product) from segment i to the point (x, y)."""
+        ax, ay = self._xy_list[i]
+        dx, dy = self._segment_list[i]
+        rx, ry = x - ax, y - ay
+        t = min(max((rx * dx + ry * dy) / self._segment_sq_list[i], 0.0), 1.0)
+        gx, gy = rx - t * dx, ry - t * dy
+        return gx * gx + gy * gy, t, dx * gy - dy * gx
+
+    def _locate(self, s):
+        """Segment index and fraction along it for arc lengths s (wrapped modulo the length)."""
+        s = np.asarray(s, dtype=np.float64) % self.length
+        segment = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 1)
+        return segment, (s - self.s[segment]) / self._segment_lengths[segment]
+
+    def point_at(self, s) -> np.ndarray:
+        """Points (..., 2) on the line at arc lengths s (wrapped modulo the length)."""
+        segment, t = self._locate(s)
+        return self.xy[segment] + t[..., None] * self._segments[segment]
+
+    def heading_at(self, s):
+        """Line heading at arc lengths s (wrapped modulo the length), interpolated between vertices."""
+        segment, t = self._locate(s)
+        return _wrap_angle(self.heading[segment] + t * self._heading_steps[segment])
+
+
+def _smooth(xy: np.ndarray, smoothing: float) -> np.ndarray:
+    """The closed polyline resampled finely and evenly, then blurred along its arc length."""
+    closed = np.vstack([xy, xy[:1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    step = min(smoothing / 4.0, np.median(np.diff(arc)))
+    count = max(int(np.ceil(arc[-1] / step)), 8)
+    even = np.linspace(0.0, arc[-1], count, endpoint=False)
+    resampled = np.stack([np.interp(even, arc, closed[:, k]) for k in range(2)], axis=1)
+    return gaussian_filter1d(resampled, smoothing / (arc[-1] / count), axis=0, mode="wrap")
+
+
+def _periodic_spline(xy: np.ndarray) -> CubicSpline:
+    """A periodic cubic spline through the closed polyline, parametrised by chord length."""
+    closed = np.vstack([xy, xy[:1]])
+    u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    return CubicSpline(u, closed, bc_type="periodic")
+
+
+def _safe_radii(line: ClosedLine) -> list[float]:
+    """Squared radius per segment within which a local minimum of the distance is the global one.
+
+    A point nearer than half the clearance to every vertex outside the window (less a segment) can only
+    be nearest to a segment inside it; inside the window the foot point is unique closer than the radius
+    of curvature.
+    """
+    n = len(line.xy)
+    w = min(int(np.ceil(_WINDOW / line._segment_lengths.mean())), (n - 1) // 2)
+    k = min(2 * w + 3, n)
+    dist, index = line._tree.query(line.xy, k=k)
+    gap = np.abs(index - np.arange(n)[:, None])
+    outside = np.minimum(gap, n - gap) > w
+    clearance = np.where(outside, dist, np.inf).min(axis=1)
+    if k < n:
+        clearance = np.minimum(clearance, dist[:, -1])
+    bend = np.maximum(np.abs(line.curvature), np.abs(line._heading_steps) / line._segment_lengths)
+    bend = maximum_filter1d(bend, size=2 * w + 1, mode="wrap")
+    radius = np.minimum(0.5 * clearance - 1.5 * line._segment_lengths.max(), 0.9 / np.maximum(bend, 1e-9))
+    return np.where(radius > 0, radius**2, -1.0).tolist()
+
+
+class _SeedGrid:
+    """A regular grid over the line's bounding box holding each cell centre's nearest vertex."""
+
+    def __init__(self, line: ClosedLine):
+        margin = 2.0
+        low = line.xy.min(axis=0) - margin
+        extent = line.xy.max(axis=0) + margin - low
+        self.cell = max(_GRID_MIN_CELL, float(np.sqrt(np.prod(extent) / _GRID_CELLS)))
+        self.shape = tuple(int(v) for v in np.ceil(extent / self.cell))
+        self.x0, self.y0 = (float(v) for v in low)
+        cx = self.x0 + (np.arange(self.shape[0]) + 0.5) * self.cell
+        cy = self.y0 + (np.arange(self.shape[1]) + 0.5) * self.cell
+        centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
+        self.nearest = line._tree.query(centres)[1].tolist()
+
+    def seed(self, x: float, y: float) -> int:
+        """Nearest vertex to the centre of the cell holding (x, y), or -1 off the grid."""
+        i, j = int((x - self.x0) // self.cell), int((y - self.y0) // self.cell)
+        if 0 <= i < self.shape[0] and 0 <= j < self.shape[1]:
+            return self.nearest[i * self.shape[1] + j]
+        return -1
