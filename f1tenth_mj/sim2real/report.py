@@ -1,0 +1,91 @@
+"""Tables (Markdown + CSV) and figures (PNG) of the sim-to-real comparison."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from f1tenth_mj.evaluation.plots import save  # noqa: E402
+from f1tenth_mj.evaluation.tables import to_markdown  # noqa: E402
+from f1tenth_mj.plots import plot_track  # noqa: E402
+from f1tenth_mj.sim2real.closed_loop import Drive  # noqa: E402
+from f1tenth_mj.sim2real.open_loop import Comparison  # noqa: E402
+
+_COLOURS = {"kinematic": "tab:blue", "mujoco": "tab:red"}
+
+
+def _rounded(value, digits: int = 4):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (float, np.floating)):
+        return value
+    return None if not np.isfinite(value) else float(f"{value:.{digits}g}")
+
+
+def write_table(rows: list[dict], stem, title: str = "") -> list[Path]:
+    """Writes rows as STEM.md and STEM.csv (floats to 4 significant digits); returns both paths."""
+    if not rows:
+        raise ValueError(f"no rows to write to {stem}")
+    rows = [{key: _rounded(value) for key, value in row.items()} for row in rows]
+    stem = Path(stem)
+    markdown, table = stem.with_suffix(".md"), stem.with_suffix(".csv")
+    markdown.write_text(to_markdown(rows, title))
+    with open(table, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return [markdown, table]
+
+
+def plot_manoeuvre(comparison: Comparison, path, names=("kinematic", "mujoco")) -> Path:
+    """Yaw rate, lateral acceleration, slip angle and path deviation against time, both simulators overlaid."""
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
+    onset = comparison.reference.time[comparison.manoeuvre.onset]
+    panels = (("yaw rate (rad/s)", lambda t: t.yaw_rate), ("lateral accel. (m/s$^2$)", lambda t: t.lateral_accel),
+              ("slip angle (rad)", lambda t: t.slip_angle))
+    for ax, (label, value) in zip(axes, panels):
+        for name, trace in zip(names, (comparison.reference, comparison.other)):
+            ax.plot(trace.time, value(trace), color=_COLOURS.get(name), lw=1.2, label=name)
+        ax.set_ylabel(label)
+    axes[3].plot(comparison.reference.time, comparison.deviation, color="black", lw=1.2)
+    axes[3].set_ylabel("path deviation (m)")
+    axes[3].set_xlabel("time (s)")
+    for ax in axes:
+        ax.axvline(onset, color="grey", ls=":", lw=1.0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(comparison.manoeuvre.name)
+    return save(axes[0], path)
+
+
+def plot_validity(rows: list[dict], width: float, path) -> Path:
+    """Largest path deviation over the validity distance against the kinematic steady lateral acceleration."""
+    _, ax = plt.subplots(figsize=(6.5, 4.5))
+    for speed in sorted({r["speed"] for r in rows}):
+        cases = sorted((r for r in rows if r["speed"] == speed), key=lambda r: r["lateral_accel_kin_ss"])
+        ax.plot([c["lateral_accel_kin_ss"] for c in cases], [c["deviation_max_m"] for c in cases], "o-",
+                ms=3, label=f"{speed:g} m/s")
+    ax.axhline(width, color="black", ls="--", lw=1.0, label=f"car width {width:g} m")
+    ax.set_yscale("log")
+    ax.set_xlabel("kinematic steady-state lateral acceleration (m/s$^2$)")
+    ax.set_ylabel("max path deviation (m)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return save(ax, path)
+
+
+def plot_paths(track, drives: dict[str, Drive], path, title: str = "") -> Path:
+    """The track with the driven paths of one episode in each simulator overlaid."""
+    _, ax = plt.subplots(figsize=(7, 6))
+    plot_track(track, ax)
+    for name, drive in drives.items():
+        ax.plot(drive.xy[:, 0], drive.xy[:, 1], color=_COLOURS.get(name), lw=1.3,
+                label=f"{name}: {drive.episode.outcome}")
+    ax.legend(fontsize=8, loc="best")
+    if title:
+        ax.set_title(title)
+    return save(ax, path)
