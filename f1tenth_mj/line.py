@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy import ndimage
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from scipy.spatial import cKDTree
 
@@ -18,9 +19,10 @@ _CANDIDATES = 4
 _WINDOW = 3.0
 # Most segments the single-point descent walks before handing over to the tree search.
 _MAX_WALK = 32
-# Most cells of the seed grid of the single-point descent, and its smallest cell side (m).
+# Most cells of the seed grid of the single-point descent, its smallest cell side and its margin (m).
 _GRID_CELLS = 250_000
 _GRID_MIN_CELL = 0.2
+_GRID_MARGIN = 2.0
 # Spline samples per output vertex when measuring the arc length of the fitted curve.
 _FINE = 8
 
@@ -96,16 +98,7 @@ class ClosedLine:
         """Length of the closed polyline (m)."""
         self._tree = cKDTree(self.xy)
         self._k = min(_CANDIDATES, len(self.xy))
-        # Plain-float copies for the single-point path, where numpy's per-call overhead would dominate.
-        self._xy_list = self.xy.tolist()
-        self._segment_list = self._segments.tolist()
-        self._segment_sq_list = self._segment_sq.tolist()
-        self._segment_length_list = self._segment_lengths.tolist()
-        self._s_list = self.s.tolist()
-        self._heading_list = self.heading.tolist()
-        self._heading_step_list = self._heading_steps.tolist()
-        self._safe_sq = _safe_radii(self)
-        self._grid = None  # built on the first single-point projection
+        self._local: _LocalSearch | None = None  # built on the first single-point projection
 
     def __len__(self) -> int:
         """Number of vertices."""
@@ -140,54 +133,10 @@ class ClosedLine:
         return Projection(s, side * np.linalg.norm(gap, axis=1), heading)
 
     def _project_one(self, x: float, y: float) -> Projection:
-        """The single-point projection: a local descent in plain floats, the tree search where unsure."""
-        found = self._descend(x, y)
-        if found is None:
-            batch = self.project(np.array([[x, y]]))
-            return Projection(float(batch.s[0]), float(batch.offset[0]), float(batch.heading[0]))
-        dist2, i, t, cross = found
-        s = (self._s_list[i] + t * self._segment_length_list[i]) % self.length
-        heading = (self._heading_list[i] + t * self._heading_step_list[i] + math.pi) % (2 * math.pi) - math.pi
-        return Projection(s, math.copysign(math.sqrt(dist2), cross) if cross else 0.0, heading)
-
-    def _descend(self, x: float, y: float):
-        """(squared distance, segment, fraction, cross product) of the nearest segment, or None if unsure.
-
-        The descent starts at the grid cell's nearest vertex and walks along the line while the distance
-        falls; the answer is certain when the point is closer than the segment's safe radius: nearer than
-        half the gap to any other stretch of the line and inside the local radius of curvature.
-        """
-        if self._grid is None:
-            self._grid = _SeedGrid(self)
-        i = self._grid.seed(x, y)
-        if i < 0:
-            return None
-        n = len(self._xy_list)
-        best = self._gap(i, x, y)
-        for direction in (1, -1):
-            moved = False
-            for _ in range(_MAX_WALK):
-                j = (i + direction) % n
-                candidate = self._gap(j, x, y)
-                if candidate[0] >= best[0]:
-                    break
-                i, best, moved = j, candidate, True
-            else:
-                return None
-            if moved:
-                break
-        if best[0] >= self._safe_sq[i]:
-            return None
-        return best[0], i, best[1], best[2]
-
-    def _gap(self, i: int, x: float, y: float) -> tuple[float, float, float]:
-        """(squared distance, fraction along, cross product) from segment i to the point (x, y)."""
-        ax, ay = self._xy_list[i]
-        dx, dy = self._segment_list[i]
-        rx, ry = x - ax, y - ay
-        t = min(max((rx * dx + ry * dy) / self._segment_sq_list[i], 0.0), 1.0)
-        gx, gy = rx - t * dx, ry - t * dy
-        return gx * gx + gy * gy, t, dx * gy - dy * gx
+        """The single-point projection (see _LocalSearch)."""
+        if self._local is None:
+            self._local = _LocalSearch(self)
+        return self._local.project(x, y)
 
     def _locate(self, s):
         """Segment index and fraction along it for arc lengths s (wrapped modulo the length)."""
@@ -224,13 +173,77 @@ def _periodic_spline(xy: np.ndarray) -> CubicSpline:
     return CubicSpline(u, closed, bc_type="periodic")
 
 
-def _safe_radii(line: ClosedLine) -> list[float]:
-    """Squared radius per segment within which a local minimum of the distance is the global one.
+class _LocalSearch:
+    """The single-point projection in plain floats, where numpy's per-call overhead would dominate.
 
-    A point nearer than half the clearance to every vertex outside the window (less a segment) can only
-    be nearest to a segment inside it; inside the window the foot point is unique closer than the radius
-    of curvature.
+    Like the batch projection it falls back on the segments around the tree's nearest vertices; first a
+    descent starts at the vertex nearest to the point's cell of a coarse grid and walks along the line
+    while the distance falls. Its answer is certain when the point is nearer than the segment's safe
+    radius: less than half the gap to any stretch of the line outside the window around the segment
+    (less a segment's length) can only be nearest to a segment inside it, and inside the window the
+    foot point is unique closer than the radius of the bends towards the point's side.
     """
+
+    def __init__(self, line: ClosedLine):
+        self.length = line.length
+        self.xy = line.xy.tolist()
+        self.segments = line._segments.tolist()
+        self.segment_sq = line._segment_sq.tolist()
+        self.segment_lengths = line._segment_lengths.tolist()
+        self.s = line.s.tolist()
+        self.heading = line.heading.tolist()
+        self.heading_steps = line._heading_steps.tolist()
+        self.safe_left_sq, self.safe_right_sq = (radii.tolist() for radii in _safe_radii(line))
+        self.grid = _SeedGrid(line)
+        self.tree, self.k = line._tree, line._k
+
+    def project(self, x: float, y: float) -> Projection:
+        """The projection of (x, y): the descent where it is certain, else the tree's nearest vertices."""
+        found = self.descend(x, y)
+        if found is None:
+            n = len(self.xy)
+            nearest = self.tree.query((x, y), k=self.k)[1].tolist()
+            found = min(((self.gap(i, x, y), i) for v in nearest for i in (v, (v - 1) % n)), key=lambda c: c[0][0])
+        (dist2, t, cross), i = found
+        s = (self.s[i] + t * self.segment_lengths[i]) % self.length
+        heading = (self.heading[i] + t * self.heading_steps[i] + math.pi) % (2.0 * math.pi) - math.pi
+        return Projection(s, math.copysign(math.sqrt(dist2), cross) if cross else 0.0, heading)
+
+    def descend(self, x: float, y: float):
+        """((squared distance, fraction, cross product), segment) of the nearest segment, or None if unsure."""
+        i = self.grid.seed(x, y)
+        if i < 0:
+            return None
+        n = len(self.xy)
+        best = self.gap(i, x, y)
+        for direction in (1, -1):
+            moved = False
+            for _ in range(_MAX_WALK):
+                j = (i + direction) % n
+                candidate = self.gap(j, x, y)
+                if candidate[0] >= best[0]:
+                    break
+                i, best, moved = j, candidate, True
+            else:
+                return None
+            if moved:
+                break
+        if best[0] >= (self.safe_left_sq[i] if best[2] > 0 else self.safe_right_sq[i]):
+            return None
+        return best, i
+
+    def gap(self, i: int, x: float, y: float) -> tuple[float, float, float]:
+        """(squared distance, fraction along, cross product) from segment i to the point (x, y)."""
+        ax, ay = self.xy[i]
+        dx, dy = self.segments[i]
+        rx, ry = x - ax, y - ay
+        t = min(max((rx * dx + ry * dy) / self.segment_sq[i], 0.0), 1.0)
+        gx, gy = rx - t * dx, ry - t * dy
+        return gx * gx + gy * gy, t, dx * gy - dy * gx
+
+
+def _safe_radii(line: ClosedLine) -> tuple[np.ndarray, np.ndarray]:
+    """Squared safe radii (see _LocalSearch) per segment left and right of it; negative where none."""
     n = len(line.xy)
     w = min(int(np.ceil(_WINDOW / line._segment_lengths.mean())), (n - 1) // 2)
     k = min(2 * w + 3, n)
@@ -240,30 +253,37 @@ def _safe_radii(line: ClosedLine) -> list[float]:
     clearance = np.where(outside, dist, np.inf).min(axis=1)
     if k < n:
         clearance = np.minimum(clearance, dist[:, -1])
-    bend = np.maximum(np.abs(line.curvature), np.abs(line._heading_steps) / line._segment_lengths)
-    bend = maximum_filter1d(bend, size=2 * w + 1, mode="wrap")
-    radius = np.minimum(0.5 * clearance - 1.5 * line._segment_lengths.max(), 0.9 / np.maximum(bend, 1e-9))
-    return np.where(radius > 0, radius**2, -1.0).tolist()
+    clearance = 0.5 * clearance - 1.5 * line._segment_lengths.max()
+    # Only bends towards the point limit the radius: away from it the foot point stays unique.
+    turn = line._heading_steps / line._segment_lengths
+    radii = []
+    for side in (1.0, -1.0):
+        bend = np.maximum(side * line.curvature, side * turn)
+        bend = maximum_filter1d(np.maximum(bend, 1e-9), size=2 * w + 1, mode="wrap")
+        radius = np.minimum(clearance, 0.9 / bend)
+        radii.append(np.where(radius > 0, radius**2, -1.0))
+    return radii[0], radii[1]
 
 
 class _SeedGrid:
-    """A regular grid over the line's bounding box holding each cell centre's nearest vertex."""
+    """A regular grid over the line's bounding box holding, per cell, a vertex near its centre."""
 
     def __init__(self, line: ClosedLine):
-        margin = 2.0
-        low = line.xy.min(axis=0) - margin
-        extent = line.xy.max(axis=0) + margin - low
+        low = line.xy.min(axis=0) - _GRID_MARGIN
+        extent = line.xy.max(axis=0) + _GRID_MARGIN - low
         self.cell = max(_GRID_MIN_CELL, float(np.sqrt(np.prod(extent) / _GRID_CELLS)))
         self.shape = tuple(int(v) for v in np.ceil(extent / self.cell))
         self.x0, self.y0 = (float(v) for v in low)
-        cx = self.x0 + (np.arange(self.shape[0]) + 0.5) * self.cell
-        cy = self.y0 + (np.arange(self.shape[1]) + 0.5) * self.cell
-        centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
-        self.nearest = line._tree.query(centres)[1].tolist()
+        # The feature transform gives every cell the nearest cell holding a vertex: near enough for a seed.
+        cells = tuple(((line.xy - low) // self.cell).astype(np.int64).T)
+        owner = np.full(self.shape, -1, dtype=np.int64)
+        owner[cells] = np.arange(len(line.xy))
+        nearest = ndimage.distance_transform_edt(owner < 0, return_distances=False, return_indices=True)
+        self.nearest = owner[tuple(nearest)]
 
     def seed(self, x: float, y: float) -> int:
-        """Nearest vertex to the centre of the cell holding (x, y), or -1 off the grid."""
+        """A vertex near the cell holding (x, y), or -1 off the grid."""
         i, j = int((x - self.x0) // self.cell), int((y - self.y0) // self.cell)
         if 0 <= i < self.shape[0] and 0 <= j < self.shape[1]:
-            return self.nearest[i * self.shape[1] + j]
+            return int(self.nearest[i, j])
         return -1
