@@ -102,7 +102,7 @@ def load_map(yaml_path) -> MapSpec:
         raise MapError(f"{yaml_path}: map file not found")
     try:
         meta = yaml.safe_load(yaml_path.read_text())
-    except yaml.YAMLError as error:
+    except (yaml.YAMLError, UnicodeDecodeError) as error:
         raise MapError(f"{yaml_path}: not valid YAML ({error})") from None
     if not isinstance(meta, dict):
         raise MapError(f"{yaml_path}: expected a mapping of map keys, got {type(meta).__name__}")
