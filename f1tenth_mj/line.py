@@ -84,7 +84,7 @@ class ClosedLine:
         """Vertices (N, 2), evenly spaced, s = 0 at the first."""
         self.heading: np.ndarray = np.arctan2(d1[:, 1], d1[:, 0])
         """Direction of travel (N,) at the vertices, radians counter-clockwise from +x."""
-        self.curvature: np.ndarray = np.cross(d1, d2) / np.linalg.norm(d1, axis=1) ** 3
+        self.curvature: np.ndarray = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.linalg.norm(d1, axis=1) ** 3
         """Signed curvature (N,) in 1/m, positive where the line turns left."""
         self.normals: np.ndarray = np.stack([-np.sin(self.heading), np.cos(self.heading)], axis=1)
         """Unit normals (N, 2), pointing left of the direction of travel."""
