@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -46,15 +47,15 @@ class MapSpec:
         grey = self.image.astype(np.float64) / 255.0
         return grey if self.negate else 1.0 - grey
 
-    @property
+    @functools.cached_property
     def free(self) -> np.ndarray:
-        """True where the cell is free (drivable); unknown cells are not free."""
-        return self.occupancy < self.free_thresh
+        """True where the cell is free (drivable); unknown cells are not free. Read-only, computed once."""
+        return _read_only(self.occupancy < self.free_thresh)
 
-    @property
+    @functools.cached_property
     def occupied(self) -> np.ndarray:
-        """True where the cell is occupied."""
-        return self.occupancy > self.occupied_thresh
+        """True where the cell is occupied. Read-only, computed once."""
+        return _read_only(self.occupancy > self.occupied_thresh)
 
     def pixel_to_world(self, rows, cols) -> np.ndarray:
         """World (x, y) of cell centres; row 0 is the top of the image (largest y)."""
@@ -83,6 +84,12 @@ class MapSpec:
         result = np.zeros(rows.shape, dtype=bool)
         result[inside] = self.free[rows[inside], cols[inside]]
         return result
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """The array, flagged read-only (it is cached on a frozen map and shared by its users)."""
+    array.setflags(write=False)
+    return array
 
 
 _REQUIRED = {

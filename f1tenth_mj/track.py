@@ -214,7 +214,7 @@ def _drivable_ring(spec: MapSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         walls, _ = ndimage.label(np.pad(~region, 1, constant_values=True), structure=_WALL_CONNECTIVITY)
         outside = walls[0, 0]
         walls = walls[1:-1, 1:-1]
-        hole_sizes = np.bincount(walls.ravel())
+        hole_sizes = np.bincount(walls.ravel(), minlength=outside + 1)
         hole_sizes[[0, outside]] = 0
         hole = int(np.argmax(hole_sizes))
         if hole_sizes[hole] >= max(_MIN_HOLE_SHARE * sizes[label - 1], 4):
@@ -238,13 +238,15 @@ class _RingWalls:
 
     @classmethod
     def of(cls, spec: MapSpec, ring: np.ndarray, outer: np.ndarray, hole: np.ndarray) -> _RingWalls:
-        """The distances over the box around the ring, with a margin so the outer wall is inside it."""
+        """The distances over the box around the ring and its hole."""
         rows, cols = np.nonzero(~outer)
         window = (slice(max(rows.min() - 2, 0), rows.max() + 3), slice(max(cols.min() - 2, 0), cols.max() + 3))
+        # A margin of outer wall all round: a ring that touches the image border is walled in by it.
+        inside = np.pad(~outer[window], 2, constant_values=False)
+        away_from_hole = np.pad(~hole[window], 2, constant_values=True)
         specks = np.nonzero(~(ring | outer | hole))
-        return cls(spec, (window[0].start, window[1].start),
-                   ndimage.distance_transform_edt(~outer[window]),
-                   ndimage.distance_transform_edt(~hole[window]),
+        return cls(spec, (window[0].start - 2, window[1].start - 2),
+                   ndimage.distance_transform_edt(inside), ndimage.distance_transform_edt(away_from_hole),
                    spec.pixel_to_world(*specks))
 
     def center_contour(self) -> np.ndarray:
