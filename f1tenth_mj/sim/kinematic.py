@@ -1,0 +1,240 @@
+"""The paper's kinematic bicycle model: one car (`KinematicSim`) or many stepped at once with numpy (`BatchedKinematic`).
+
+The kinematic single-track model referenced at the centre of gravity (f1tenth_gym's `vehicle_dynamics_ks_cog`):
+slip angle beta = atan(lr / L tan delta), the centre of gravity moves along yaw + beta and the yaw rate is
+u tan(delta) / L, with u the longitudinal (rear axle, wheel) speed. The speed and steering loops are those of
+`MujocoCar`: once per control step, u follows speed_gain (ref - u) within the acceleration limits and delta
+follows steering_gain (ref - delta) within the rate limit; both are then held over the step, so the centre of
+gravity moves along an exact circular arc. Reversing is allowed (u in [-max_speed, max_speed]), as in MujocoCar.
+
+Ranges come from the shared RayCaster on the same compiled track scene as MujocoSim's, so both read the same
+for the same pose; a crash is an overlap of the car's footprint (length x width, centred at the centre of
+gravity) with a wall box or an obstacle, checked after every control step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+
+from f1tenth_mj import scene
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.laps import arc_step, lap_completed
+from f1tenth_mj.sim.rays import RayCaster
+from f1tenth_mj.vehicle import VehicleParams
+
+# Below this speed (m/s) the slip angle reads 0, as MujocoSim's: the direction of a car at rest is meaningless.
+_MIN_SLIP_SPEED = 1e-3
+# Cell size (m) of the footprint's grid of nearby walls: about the car's half length.
+_FOOTPRINT_CELL = 0.25
+
+
+def kinematic_step(x, y, yaw, u, delta, speed_ref, steering_ref, params: VehicleParams, dt: float) -> tuple:
+    """(x, y, yaw, u, delta) one control step of dt later under the references; scalars or arrays alike."""
+    p = params
+    # np.minimum/np.maximum rather than np.clip: the same clipping, far less overhead on scalars.
+    speed_ref = np.minimum(np.maximum(speed_ref, -p.max_speed), p.max_speed)
+    steering_ref = np.minimum(np.maximum(steering_ref, -p.max_steering), p.max_steering)
+    accel = np.minimum(np.maximum(p.speed_gain * (speed_ref - u), -p.max_decel), p.max_accel)
+    u = np.minimum(np.maximum(u + accel * dt, -p.max_speed), p.max_speed)
+    rate = np.minimum(np.maximum(p.steering_gain * (steering_ref - delta), -p.max_steering_rate), p.max_steering_rate)
+    delta = np.minimum(np.maximum(delta + rate * dt, -p.max_steering), p.max_steering)
+    tan = np.tan(delta)
+    beta = np.arctan(p.lr / p.wheelbase * tan)
+    half_turn = 0.5 * u * tan / p.wheelbase * dt
+    # Chord of the arc: the centre of gravity's speed u / cos(beta) times dt, times sin(half_turn) / half_turn.
+    shrink = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / np.where(half_turn == 0.0, 1.0, half_turn))
+    chord = u / np.cos(beta) * dt * shrink
+    heading = yaw + beta + half_turn
+    yaw = (yaw + 2 * half_turn + np.pi) % (2 * np.pi) - np.pi
+    return x + chord * np.cos(heading), y + chord * np.sin(heading), yaw, u, delta
+
+
+@dataclasses.dataclass
+class BatchState:
+    """SimState's fields for many cars: one entry (or row) per car."""
+
+    time: np.ndarray
+    pose: np.ndarray
+    speed: np.ndarray
+    lateral_speed: np.ndarray
+    yaw_rate: np.ndarray
+    steering: np.ndarray
+    slip_angle: np.ndarray
+    ranges: np.ndarray
+    s: np.ndarray
+    lateral_offset: np.ndarray
+    heading_error: np.ndarray
+    progress: np.ndarray
+    laps: np.ndarray
+    lap_times: tuple[tuple[float, ...], ...]
+    crashed: np.ndarray
+    physics_failure: np.ndarray
+
+    def car(self, i: int) -> SimState:
+        """The SimState of car i."""
+        fields = {f.name: getattr(self, f.name)[i] for f in dataclasses.fields(self)}
+        scalars = {k: v.item() for k, v in fields.items() if isinstance(v, np.generic)}
+        return SimState(**{**fields, **scalars, "pose": self.pose[i].copy(), "ranges": self.ranges[i].copy()})
+
+
+class BatchedKinematic:
+    """n_cars kinematic cars on one track with one set of obstacles, stepped at once with numpy.
+
+    A car that crashes or fails stops where it is until it is reset; the others go on.
+    """
+
+    def __init__(self, track, n_cars: int, params: VehicleParams | None = None, config: SimConfig | None = None):
+        if n_cars < 1:
+            raise ValueError(f"n_cars must be >= 1, got {n_cars!r}")
+        self.track = track
+        self.n_cars = int(n_cars)
+        self.params = params or VehicleParams()
+        self.config = config or SimConfig()
+        spec = scene.track_spec(track, num_obstacle_slots=max(self.config.num_obstacles),
+                                obstacle_size=self.config.obstacle_size)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.rays = RayCaster(self.model, self.config)
+        self._half = (self.params.length / 2, self.params.width / 2)
+        self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
+        n = self.n_cars
+        self._x = np.zeros((n, 5))
+        self._time = np.zeros(n)
+        self._s = np.zeros(n)
+        self._progress = np.zeros(n)
+        self._laps = np.zeros(n, dtype=np.int64)
+        self._lap_start = np.zeros(n)
+        self._lap_times: list[list[float]] = [[] for _ in range(n)]
+        self._crashed = np.zeros(n, dtype=bool)
+        self._failed = np.zeros(n, dtype=bool)
+        self._state: BatchState | None = None
+        self.reset()
+
+    def reset(self, poses=None, obstacles=None, cars=None) -> BatchState:
+        """Place cars (indices, default all) at rest at poses ((len(cars), 3) or (3,); default the start pose).
+
+        obstacles ((K, 3) x, y, yaw of square centres) replaces the obstacles of all cars when given; a reset
+        of all cars without obstacles clears them.
+        """
+        cars = np.arange(self.n_cars) if cars is None else np.atleast_1d(np.asarray(cars, dtype=np.int64))
+        poses = np.broadcast_to(np.asarray(self.track.start_pose if poses is None else poses, dtype=np.float64),
+                                (len(cars), 3))
+        if not np.all(np.isfinite(poses)):
+            raise ValueError(f"poses must be finite, got {poses.tolist()!r}")
+        if obstacles is not None or len(cars) == self.n_cars:
+            scene.set_obstacles(self.model, self.data, np.zeros((0, 3)) if obstacles is None else obstacles)
+            mujoco.mj_kinematics(self.model, self.data)
+            self.rays.boxes.refresh(self.data)
+        self._x[cars] = 0.0
+        self._x[cars, :3] = poses
+        self._time[cars] = 0.0
+        self._s[cars] = self.track.centerline.project(poses[:, :2]).s
+        self._progress[cars] = 0.0
+        self._laps[cars] = 0
+        self._lap_start[cars] = 0.0
+        for i in cars:
+            self._lap_times[i] = []
+        self._crashed[cars] = self._overlapping(poses)
+        self._failed[cars] = False
+        self._state = self._observe()
+        return self._state
+
+    def step(self, speed_ref, steering_ref, n_steps: int = 1) -> BatchState:
+        """Apply the references (n_cars,) for n_steps control steps (each car stopping on a crash or failure), then scan."""
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps!r}")
+        speed_ref = np.broadcast_to(np.asarray(speed_ref, dtype=np.float64), (self.n_cars,))
+        steering_ref = np.broadcast_to(np.asarray(steering_ref, dtype=np.float64), (self.n_cars,))
+        self._failed |= ~(np.isfinite(speed_ref) & np.isfinite(steering_ref)) & ~self._crashed
+        moved = ~(self._crashed | self._failed)
+        dt = self.config.control_dt
+        for _ in range(n_steps):
+            live = np.flatnonzero(~(self._crashed | self._failed))
+            if len(live) == 0:
+                break
+            new = np.column_stack(kinematic_step(*self._x[live].T, speed_ref[live], steering_ref[live], self.params, dt))
+            self._x[live] = new
+            self._time[live] += dt
+            finite = np.isfinite(new).all(axis=1)
+            self._failed[live[~finite]] = True
+            self._crashed[live[finite]] = self._overlapping(new[finite, :3])
+        self._update_laps(np.flatnonzero(moved & ~self._failed))
+        self._state = self._observe()
+        return self._state
+
+    @property
+    def state(self) -> BatchState:
+        """The state after the last reset or step."""
+        return self._state
+
+    def _overlapping(self, poses: np.ndarray) -> np.ndarray:
+        """Whether car footprints at poses (M, 3) overlap a wall or an obstacle."""
+        return self.rays.boxes.overlaps(self._footprint, poses, self._half)
+
+    def _update_laps(self, cars: np.ndarray) -> None:
+        """Advance the progress of cars along the center line; count the laps they complete."""
+        length = self.track.length
+        s = self.track.centerline.project(self._x[cars, :2]).s
+        self._progress[cars] += arc_step(self._s[cars], s, length)
+        self._s[cars] = s
+        done = cars[lap_completed(self._progress[cars], self._laps[cars], length)]
+        for i in done:
+            self._lap_times[i].append(float(self._time[i] - self._lap_start[i]))
+        self._lap_start[done] = self._time[done]
+        self._laps[done] += 1
+
+    def _observe(self) -> BatchState:
+        """The BatchState of the current states, with a scan of every car."""
+        x = self._x
+        finite = np.isfinite(x).all(axis=1)
+        # A failed car's state is not trustworthy; it is reported as it is, but scanned and projected from zeros.
+        safe = np.where(finite[:, None], x, 0.0)
+        u, delta = safe[:, 3], safe[:, 4]
+        wheelbase = self.params.wheelbase
+        beta = np.arctan(self.params.lr / wheelbase * np.tan(delta))
+        lateral = u * np.tan(beta)
+        slip = np.where(np.hypot(u, lateral) > _MIN_SLIP_SPEED, np.arctan2(lateral, u), 0.0)
+        projection = self.track.centerline.project(safe[:, :2])
+        return BatchState(
+            time=self._time.copy(),
+            pose=x[:, :3].copy(),
+            speed=x[:, 3].copy(),
+            lateral_speed=lateral,
+            yaw_rate=u * np.tan(delta) / wheelbase,
+            steering=x[:, 4].copy(),
+            slip_angle=slip,
+            ranges=self.rays.scan_batch(self.data, safe[:, :3]),
+            s=projection.s,
+            lateral_offset=projection.offset,
+            heading_error=(safe[:, 2] - projection.heading + np.pi) % (2 * np.pi) - np.pi,
+            progress=self._progress.copy(),
+            laps=self._laps.copy(),
+            lap_times=tuple(tuple(times) for times in self._lap_times),
+            crashed=self._crashed.copy(),
+            physics_failure=self._failed.copy(),
+        )
+
+
+class KinematicSim(Simulator):
+    """The kinematic bicycle model on a track: a batch of one car behind the Simulator interface."""
+
+    def __init__(self, track, params: VehicleParams | None = None, config: SimConfig | None = None):
+        super().__init__(track, params, config)
+        self.batch = BatchedKinematic(track, 1, self.params, self.config)
+
+    def reset(self, pose=None, obstacles=None) -> SimState:
+        """Place the car at pose (default the track's start pose) at rest, with obstacles ((K, 3) x, y, yaw of square centres, or None)."""
+        return self.batch.reset(pose, obstacles).car(0)
+
+    def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
+        """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
+        return self.batch.step(speed_ref, steering_ref, n_steps).car(0)
+
+    @property
+    def state(self) -> SimState:
+        """The state after the last reset or step."""
+        return self.batch.state.car(0)

@@ -1,0 +1,131 @@
+"""The shared range finder against MuJoCo's own ray casting, and the footprint overlap test it shares its boxes with."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from f1tenth_mj import scene
+from f1tenth_mj.sim.base import SimConfig
+from f1tenth_mj.sim.rays import RAY_HEIGHT, Boxes, RayCaster
+from f1tenth_mj.track import load_track
+from conftest import REAL_MAPS
+
+GROUPS = np.array([0, 1, 0, 0, 1, 0], dtype=np.uint8)
+
+
+def _box(spec_body, pos, half, yaw=0.0, group=1, **kw):
+    return spec_body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=half, group=group,
+                              quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], **kw)
+
+
+def _wall_model(with_car: bool = False) -> mujoco.MjModel:
+    """A wall whose near face is the plane x = 2, and optionally a car box (group 3) around the origin."""
+    spec = mujoco.MjSpec()
+    _box(spec.worldbody, [2.05, 0.0, 0.125], [0.05, 3.0, 0.125])
+    if with_car:
+        car = spec.worldbody.add_body(name="car", pos=[0, 0, 0.1])
+        car.add_freejoint()
+        _box(car, [0, 0, 0], [0.29, 0.155, 0.08], group=3)
+    return spec.compile()
+
+
+def _mj_ranges(model, data, pose, angles, max_range):
+    out = []
+    for a in pose[2] + angles:
+        d = mujoco.mj_ray(model, data, np.array([pose[0], pose[1], RAY_HEIGHT]), np.array([np.cos(a), np.sin(a), 0.0]),
+                          GROUPS, 1, -1, np.zeros(1, np.int32))
+        out.append(max_range if d < 0 or d > max_range else d)
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def porto():
+    track = load_track(REAL_MAPS["porto"])
+    model = scene.track_spec(track).compile()
+    data = mujoco.MjData(model)
+    return track, model, data
+
+
+def test_wall_at_known_distance():
+    model = _wall_model()
+    config = SimConfig(num_beams=7, fov=np.pi / 2)
+    ranges = RayCaster(model, config).scan(mujoco.MjData(model), (0.0, 0.0, 0.0))
+    # Beams within +-45 degrees meet the face x = 2 at 2 / cos(angle).
+    np.testing.assert_allclose(ranges, 2.0 / np.cos(config.beam_angles), atol=1e-9)
+
+
+def test_miss_reads_max_range_and_backwards_sees_nothing():
+    model = _wall_model()
+    ranges = RayCaster(model, SimConfig()).scan(mujoco.MjData(model), (0.0, 0.0, np.pi))
+    np.testing.assert_array_equal(ranges, 4.0)
+
+
+def test_beams_never_hit_the_car():
+    model = _wall_model(with_car=True)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    ranges = RayCaster(model, SimConfig(num_beams=1)).scan(data, (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(ranges, [2.0], atol=1e-9)
+
+
+def test_non_box_walls_are_refused():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.1, 0.2, 0], group=1, name="post")
+    with pytest.raises(ValueError, match="post"):
+        RayCaster(spec.compile(), SimConfig())
+
+
+@pytest.mark.parametrize("num_beams, fov", [(10, np.pi), (1080, 1.5 * np.pi), (9, 2 * np.pi)])
+def test_matches_mujoco_on_a_real_track_with_obstacles(porto, num_beams, fov):
+    track, model, data = porto
+    rng = np.random.default_rng(num_beams)
+    s = np.array([4.0, 9.0, 15.0, 22.0])
+    xy = track.centerline.point_at(s)
+    scene.set_obstacles(model, data, np.column_stack([xy, rng.uniform(-np.pi, np.pi, len(s))]))
+    mujoco.mj_forward(model, data)
+    config = SimConfig(num_beams=num_beams, fov=fov)
+    caster = RayCaster(model, config)
+    checked = 0
+    for _ in range(40 if num_beams < 100 else 8):
+        s0 = rng.uniform(0, track.length)
+        pose = np.array([*track.centerline.point_at(s0) + rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)])
+        ranges = caster.scan(data, pose)
+        if np.any(ranges == 0):
+            continue  # inside a wall or an obstacle, where MuJoCo reports the way out
+        np.testing.assert_allclose(ranges, _mj_ranges(model, data, pose, config.beam_angles, 4.0), atol=1e-6)
+        checked += 1
+    assert checked >= 4
+
+
+def test_batched_scan_equals_single_scans(porto):
+    track, model, data = porto
+    scene.set_obstacles(model, data, np.zeros((0, 3)))
+    mujoco.mj_forward(model, data)
+    caster = RayCaster(model, SimConfig(num_beams=21, fov=1.5 * np.pi))
+    s = np.linspace(0, track.length, 17, endpoint=False)
+    poses = np.column_stack([track.centerline.point_at(s), track.centerline.heading_at(s) + 0.3])
+    batch = caster.scan_batch(data, poses)
+    np.testing.assert_allclose(batch, [caster.scan(data, p) for p in poses], rtol=0, atol=1e-12)
+    assert np.all(batch > 0) and np.any(batch < 4.0)
+
+
+def _overlap(box_pose, half, car_pose, car_half=(0.29, 0.155)):
+    spec = mujoco.MjSpec()
+    _box(spec.worldbody, [box_pose[0], box_pose[1], 0.2], [*half, 0.2], yaw=box_pose[2])
+    boxes = Boxes(spec.compile())
+    index = boxes.index(reach=float(np.hypot(*car_half)), cell_size=0.25)
+    return bool(boxes.overlaps(index, np.array([car_pose], dtype=float), car_half)[0])
+
+
+def test_footprint_overlap_is_exact():
+    half = (0.5, 0.05)
+    # Face of the box at y = 0.05 (touching at 0.205 is not overlapping), car lying along x.
+    assert _overlap((0, 0, 0), half, (0, 0.2049, 0))
+    assert not _overlap((0, 0, 0), half, (0, 0.2051, 0))
+    # A car standing on its corner: a diagonal reaches hypot(0.29, 0.155) = 0.3288 below its centre.
+    yaw = np.arctan2(0.155, 0.29) + np.pi / 2
+    assert _overlap((0, 0, 0), half, (0, 0.05 + 0.3287, yaw))
+    assert not _overlap((0, 0, 0), half, (0, 0.05 + 0.3289, yaw))
+    # Separated only along the box's own axis: past the end of a rotated box.
+    assert not _overlap((0, 0, np.pi / 4), half, (0.9, 0.9, 0.0))
+    assert _overlap((0, 0, np.pi / 4), half, (0.45, 0.45, 0.0))
