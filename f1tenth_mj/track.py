@@ -271,7 +271,9 @@ class _RingWalls:
                 if on_side.any():
                     gap = cKDTree(self.specks[on_side]).query(line.xy)[0] - 0.5 * self.spec.resolution
                     np.minimum(width, gap, out=width)
-        return w_left, w_right
+        # The center line ignores specks, so it may cross one: keep a sliver of width there, not none.
+        floor = 0.25 * self.spec.resolution
+        return np.maximum(w_left, floor), np.maximum(w_right, floor)
 
 
 def _world_to_cells(spec: MapSpec, xy: np.ndarray) -> np.ndarray:
