@@ -8,15 +8,14 @@ from typing import NamedTuple
 import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy import ndimage
-from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 # Nearest vertices whose two adjacent segments are searched for the nearest segment; more than one so that
 # a point about equally far from two stretches of the line still finds the nearer one.
 _CANDIDATES = 4
-# Arc length (m) either side of a segment within which the single-point descent must find the nearest
-# segment; points up to about this far from the line take the fast path.
-_WINDOW = 3.0
+# Largest distance (m) from the line at which the single-point descent can vouch for its answer.
+_SAFE_MAX = 3.0
 # Most segments the single-point descent walks before handing over to the tree search.
 _MAX_WALK = 32
 # Most cells of the seed grid of the single-point descent, its smallest cell side and its margin (m).
@@ -176,12 +175,11 @@ def _periodic_spline(xy: np.ndarray) -> CubicSpline:
 class _LocalSearch:
     """The single-point projection in plain floats, where numpy's per-call overhead would dominate.
 
-    Like the batch projection it falls back on the segments around the tree's nearest vertices; first a
-    descent starts at the vertex nearest to the point's cell of a coarse grid and walks along the line
-    while the distance falls. Its answer is certain when the point is nearer than the segment's safe
-    radius: less than half the gap to any stretch of the line outside the window around the segment
-    (less a segment's length) can only be nearest to a segment inside it, and inside the window the
-    foot point is unique closer than the radius of the bends towards the point's side.
+    A descent starts at a vertex near the point's cell of a coarse grid and walks along the line while
+    the distance falls. Its answer is certain when the point is nearer than the segment's safe radius on
+    the point's side: the radius of the largest ball tangent to the line there that holds no other part
+    of it. Otherwise it falls back, like the batch projection, on the segments around the tree's nearest
+    vertices.
     """
 
     def __init__(self, line: ClosedLine):
@@ -243,24 +241,25 @@ class _LocalSearch:
 
 
 def _safe_radii(line: ClosedLine) -> tuple[np.ndarray, np.ndarray]:
-    """Squared safe radii (see _LocalSearch) per segment left and right of it; negative where none."""
-    n = len(line.xy)
-    w = min(int(np.ceil(_WINDOW / line._segment_lengths.mean())), (n - 1) // 2)
-    k = min(2 * w + 3, n)
-    dist, index = line._tree.query(line.xy, k=k)
-    gap = np.abs(index - np.arange(n)[:, None])
-    outside = np.minimum(gap, n - gap) > w
-    clearance = np.where(outside, dist, np.inf).min(axis=1)
-    if k < n:
-        clearance = np.minimum(clearance, dist[:, -1])
-    clearance = 0.5 * clearance - 1.5 * line._segment_lengths.max()
-    # Only bends towards the point limit the radius: away from it the foot point stays unique.
-    turn = line._heading_steps / line._segment_lengths
+    """Squared safe radii (see _LocalSearch) of the segments, left and right; negative where none.
+
+    The ball tangent to the line at vertex i, of radius r on the side of unit normal n, holds vertex j
+    exactly when |v_j - v_i|^2 < 2 r (v_j - v_i).n: the largest empty one has the smallest such ratio.
+    The neighbours bring in the radius of curvature, the rest of the line the gaps to other stretches.
+    """
+    pairs = line._tree.query_pairs(2.0 * _SAFE_MAX, output_type="ndarray")
+    i, j = np.concatenate([pairs, pairs[:, ::-1]]).T
+    delta = line.xy[j] - line.xy[i]
+    chord_sq = np.einsum("pj,pj->p", delta, delta)
+    rise = np.einsum("pj,pj->p", delta, line.normals[i])
+    # The margin covers the foot point lying up to a segment away from the vertex.
+    margin = 1.5 * line._segment_lengths.max()
     radii = []
     for side in (1.0, -1.0):
-        bend = np.maximum(side * line.curvature, side * turn)
-        bend = maximum_filter1d(np.maximum(bend, 1e-9), size=2 * w + 1, mode="wrap")
-        radius = np.minimum(clearance, 0.9 / bend)
+        towards = side * rise > 0
+        radius = np.full(len(line.xy), _SAFE_MAX)
+        np.minimum.at(radius, i[towards], chord_sq[towards] / (2.0 * side * rise[towards]))
+        radius = np.minimum(radius, np.roll(radius, -1)) - margin
         radii.append(np.where(radius > 0, radius**2, -1.0))
     return radii[0], radii[1]
 
