@@ -177,6 +177,8 @@ class BatchedKinematic:
 
     def _update_laps(self, cars: np.ndarray) -> None:
         """Advance the progress of cars along the center line; count the laps they complete."""
+        if len(cars) == 0:
+            return
         length = self.track.length
         s = self.track.centerline.project(self._x[cars, :2]).s
         self._progress[cars] += arc_step(self._s[cars], s, length)

@@ -7,6 +7,8 @@ import numpy as np
 from f1tenth_mj.vehicle import VehicleParams
 
 _CAR = VehicleParams()
+# How far (m) a square's centre may project from the arc length and offset it was drawn at.
+_CONSISTENT = 0.05
 
 
 def sample_obstacles(
@@ -73,6 +75,10 @@ def _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, 
         return False
     line = track.centerline
     center = line.point_at(s) + offset * _normals_at(line, np.array([s]))[0]
+    # Inside a corner tighter than the offset the normals cross: the point belongs to another part of the line.
+    own = line.project(center)
+    if abs(_wrapped(own.s - s, length)) > _CONSISTENT or abs(own.offset - offset) > _CONSISTENT:
+        return False
     heading = float(line.heading_at(s))
     # Corners and edge midpoints: a square this small against the track's curvature cannot bulge out between them.
     unit = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1], [1, 0], [0, 1], [-1, 0], [0, -1]], dtype=np.float64)

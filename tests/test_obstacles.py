@@ -1,0 +1,83 @@
+"""Obstacle placement: inside the track, clear of the start, passable, apart, repeatable from the seed."""
+
+import numpy as np
+import pytest
+
+from f1tenth_mj.sim.obstacles import sample_obstacles
+from f1tenth_mj.track import Track, load_track
+from conftest import REAL_MAPS
+
+SIZE = 0.6
+
+
+@pytest.fixture(scope="module")
+def porto():
+    return load_track(REAL_MAPS["porto"])
+
+
+@pytest.fixture(scope="module")
+def samples(porto):
+    return [sample_obstacles(porto, np.random.default_rng(seed), 4, size=SIZE) for seed in range(20)]
+
+
+def _corners(obstacle, size=SIZE):
+    x, y, yaw = obstacle
+    unit = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * size / 2
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([x, y]) + unit @ np.array([[c, s], [-s, c]])
+
+
+def test_squares_lie_inside_the_track(porto, samples):
+    for obstacles in samples:
+        assert obstacles.shape == (4, 3)
+        for obstacle in obstacles:
+            projection = porto.centerline.project(_corners(obstacle))
+            w_left, w_right = porto.width_at(projection.s)
+            assert np.all(projection.offset < w_left) and np.all(projection.offset > -w_right)
+
+
+def test_start_is_clear(porto, samples):
+    length = porto.length
+    for obstacles in samples:
+        s = porto.centerline.project(obstacles[:, :2]).s
+        ahead = np.minimum(s, length - s) * np.where(s < length / 2, 1, -1)
+        assert np.all((ahead > 3.0 + SIZE / 2) | (ahead < -1.0 - SIZE / 2))
+
+
+def test_yaw_follows_the_track(porto, samples):
+    for obstacles in samples:
+        heading = porto.centerline.project(obstacles[:, :2]).heading
+        assert np.allclose(np.angle(np.exp(1j * (obstacles[:, 2] - heading))), 0, atol=0.15)
+
+
+def test_squares_are_apart_and_always_leave_a_gap(porto, samples):
+    for obstacles in samples:
+        projection = porto.centerline.project(obstacles[:, :2])
+        for i in range(len(obstacles)):
+            others = np.delete(obstacles[:, :2], i, axis=0)
+            assert np.all(np.linalg.norm(others - obstacles[i, :2], axis=1) >= SIZE * np.sqrt(2) - 1e-9)
+            # Squares near each other along the line, together, still leave a passage of at least the car's width + 0.4 m.
+            ds = np.abs((projection.s - projection.s[i] + porto.length / 2) % porto.length - porto.length / 2)
+            near = np.sort(projection.offset[ds < SIZE + 0.58])
+            w_left, w_right = porto.width_at(projection.s[i])
+            gaps = np.concatenate([near - SIZE / 2, [w_left]]) - np.concatenate([[-w_right], near + SIZE / 2])
+            assert gaps.max() >= 0.31 + 0.4 - 1e-9
+
+
+def test_same_seed_same_obstacles_other_seed_others(porto, samples):
+    again = sample_obstacles(porto, np.random.default_rng(3), 4, size=SIZE)
+    np.testing.assert_array_equal(again, samples[3])
+    assert not np.allclose(samples[3], samples[4])
+
+
+def test_no_obstacles_and_bad_requests(porto):
+    assert sample_obstacles(porto, np.random.default_rng(0), 0).shape == (0, 3)
+    with pytest.raises(ValueError, match="count"):
+        sample_obstacles(porto, np.random.default_rng(0), -1)
+
+
+def test_a_track_too_narrow_is_a_clear_error():
+    angle = np.linspace(0, 2 * np.pi, 100, endpoint=False)
+    narrow = Track.from_centerline(np.column_stack([10 * np.cos(angle), 10 * np.sin(angle)]), 0.5, 0.5, name="narrow")
+    with pytest.raises(ValueError, match="too narrow"):
+        sample_obstacles(narrow, np.random.default_rng(0), 3)
