@@ -6,9 +6,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 from scipy import ndimage
-from scipy.ndimage import gaussian_filter1d
+from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 # Nearest vertices whose two adjacent segments are searched for the nearest segment; more than one so that
@@ -83,7 +82,8 @@ class ClosedLine:
         """Vertices (N, 2), evenly spaced, s = 0 at the first."""
         self.heading: np.ndarray = np.arctan2(d1[:, 1], d1[:, 0])
         """Direction of travel (N,) at the vertices, radians counter-clockwise from +x."""
-        self.curvature: np.ndarray = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.linalg.norm(d1, axis=1) ** 3
+        speed = np.linalg.norm(d1, axis=1)
+        self.curvature: np.ndarray = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed**3
         """Signed curvature (N,) in 1/m, positive where the line turns left."""
         self.normals: np.ndarray = np.stack([-np.sin(self.heading), np.cos(self.heading)], axis=1)
         """Unit normals (N, 2), pointing left of the direction of travel."""
@@ -162,7 +162,7 @@ def _smooth(xy: np.ndarray, smoothing: float) -> np.ndarray:
     count = max(int(np.ceil(arc[-1] / step)), 8)
     even = np.linspace(0.0, arc[-1], count, endpoint=False)
     resampled = np.stack([np.interp(even, arc, closed[:, k]) for k in range(2)], axis=1)
-    return gaussian_filter1d(resampled, smoothing / (arc[-1] / count), axis=0, mode="wrap")
+    return ndimage.gaussian_filter1d(resampled, smoothing / (arc[-1] / count), axis=0, mode="wrap")
 
 
 def _periodic_spline(xy: np.ndarray) -> CubicSpline:
@@ -201,14 +201,15 @@ class _LocalSearch:
         if found is None:
             n = len(self.xy)
             nearest = self.tree.query((x, y), k=self.k)[1].tolist()
-            found = min(((self.gap(i, x, y), i) for v in nearest for i in (v, (v - 1) % n)), key=lambda c: c[0][0])
+            candidates = ((self.gap(i, x, y), i) for v in nearest for i in (v, (v - 1) % n))
+            found = min(candidates, key=lambda candidate: candidate[0][0])
         (dist2, t, cross), i = found
         s = (self.s[i] + t * self.segment_lengths[i]) % self.length
         heading = (self.heading[i] + t * self.heading_steps[i] + math.pi) % (2.0 * math.pi) - math.pi
         return Projection(s, math.copysign(math.sqrt(dist2), cross) if cross else 0.0, heading)
 
     def descend(self, x: float, y: float):
-        """((squared distance, fraction, cross product), segment) of the nearest segment, or None if unsure."""
+        """((squared distance, fraction, cross product), segment) of the nearest segment, or None."""
         i = self.grid.seed(x, y)
         if i < 0:
             return None

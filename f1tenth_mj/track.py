@@ -111,7 +111,7 @@ class Track:
         return cls(name, line, *walls.widths(line, hole_on_left=(direction or "ccw") == "ccw"), map=spec)
 
     def _reordered(self, direction: str | None, start) -> Track:
-        """The same track driven in `direction` (None keeps it) from the projection of `start` (None keeps it)."""
+        """The same track driven in `direction` from the projection of `start` (None keeps either)."""
         line = self.centerline if direction is None else _oriented(self.centerline, direction)
         if start is not None:
             line = _started(line, start)
@@ -218,7 +218,7 @@ def _drivable_ring(spec: MapSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hole_sizes[[0, outside]] = 0
         hole = int(np.argmax(hole_sizes))
         if hole_sizes[hole] >= max(_MIN_HOLE_SHARE * sizes[label - 1], 4):
-            ring, outer, inner = np.zeros(spec.shape, bool), np.ones(spec.shape, bool), np.zeros(spec.shape, bool)
+            ring, outer, inner = (np.full(spec.shape, fill) for fill in (False, True, False))
             ring[window], outer[window], inner[window] = region, walls == outside, walls == hole
             return ring, outer, inner
     raise MapError(f"{spec.yaml_path}: no closed track found (no free region encloses a hole)")
@@ -240,7 +240,7 @@ class _RingWalls:
     def of(cls, spec: MapSpec, ring: np.ndarray, outer: np.ndarray, hole: np.ndarray) -> _RingWalls:
         """The distances over the box around the ring and its hole."""
         rows, cols = np.nonzero(~outer)
-        window = (slice(max(rows.min() - 2, 0), rows.max() + 3), slice(max(cols.min() - 2, 0), cols.max() + 3))
+        window = tuple(slice(max(v.min() - 2, 0), v.max() + 3) for v in (rows, cols))
         # A margin of outer wall all round: a ring that touches the image border is walled in by it.
         inside = np.pad(~outer[window], 2, constant_values=False)
         away_from_hole = np.pad(~hole[window], 2, constant_values=True)

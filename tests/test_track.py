@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from PIL import Image
 from scipy import ndimage
 
 from conftest import REAL_MAPS
@@ -9,7 +10,8 @@ from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.maps import MapError, load_map, save_map
 from f1tenth_mj.track import Track, load_track, read_centerline_csv
 
-RACE_MAPS = ["f1_aut", "f1_esp", "f1_gbr", "f1_mco", "Austin", "Catalunya", "Monza", "Silverstone", "Spielberg"]
+RACE_MAPS = ["f1_aut", "f1_esp", "f1_gbr", "f1_mco",
+             "Austin", "Catalunya", "Monza", "Silverstone", "Spielberg"]
 RESOLUTION = 0.05
 R_IN, R_OUT = 2.0, 3.5
 CENTRE = np.array([5.0, 5.0])
@@ -189,9 +191,10 @@ def test_centerline_csv_round_trip_and_reversal(tmp_path):
 
 
 def test_headerless_database_csv_is_read(shared_maps):
-    xy, w_right, w_left = read_centerline_csv(REAL_MAPS["f1_aut"].parent / "f1_aut_centerline.csv")
+    csv = REAL_MAPS["f1_aut"].parent / "f1_aut_centerline.csv"
+    xy, w_right, w_left = read_centerline_csv(csv)
     assert xy.shape[1] == 2 and len(xy) == len(w_right) == len(w_left) > 100
-    track = Track.from_map(REAL_MAPS["f1_aut"], centerline_csv=REAL_MAPS["f1_aut"].parent / "f1_aut_centerline.csv")
+    track = Track.from_map(REAL_MAPS["f1_aut"], centerline_csv=csv)
     np.testing.assert_allclose(track.start_pose[:2], xy[0], atol=1e-6)
     assert track.length == pytest.approx(ClosedLine(xy).length, rel=1e-3)
 
@@ -256,8 +259,6 @@ def test_unknown_is_not_drivable(tmp_path):
     # Grey 205 (unknown) in the ring's lower half cuts it open: nothing closed remains.
     image = np.where(spec.free, 254, 0).astype(np.uint8)
     image[120:, :][spec.free[120:, :]] = 205
-    from PIL import Image
-
     Image.fromarray(image).save(spec.image_path)
     with pytest.raises(MapError, match="no closed track found"):
         Track.from_map(load_map(spec.yaml_path))
