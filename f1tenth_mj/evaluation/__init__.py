@@ -1,0 +1,1 @@
+"""The paper's benchmarks: agents (`agents`), episode accounting (`benchmark`), result tables and figures."""

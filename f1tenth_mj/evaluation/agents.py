@@ -1,0 +1,141 @@
+"""Drivers that the benchmarks evaluate alike: each maps a SimState to (speed, steering) references.
+
+An agent acts at the planner rate (every `SimConfig.planner_every` control steps). Names on the command
+line: `pure_pursuit` (the racing-line follower), `follow_the_gap`, or a training run directory, optionally
+`RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from f1tenth_mj.envs import Course
+from f1tenth_mj.planners.follow_the_gap import FollowTheGap
+from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
+from f1tenth_mj.planners.pure_pursuit import PurePursuit
+from f1tenth_mj.sim.base import SimConfig, SimState
+from f1tenth_mj.vehicle import VehicleParams
+
+BASELINES = ("pure_pursuit", "follow_the_gap")
+"""Agent names that need no training run."""
+
+LOOKAHEAD = 1.0
+"""Pure pursuit look-ahead (m): the tasks' path follower, so the baseline is the trained agents' own follower."""
+
+
+class Agent(Protocol):
+    """A driver evaluated at the planner rate."""
+
+    def reset(self) -> None:
+        """Forgets everything of the previous episode."""
+
+    def act(self, state: SimState) -> tuple[float, float]:
+        """The (speed, steering) references for this state."""
+
+
+def _pure_pursuit(course: Course, params: VehicleParams) -> PurePursuit:
+    return PurePursuit(course.mincurve, params.wheelbase, lookahead=LOOKAHEAD, max_steering=params.max_steering)
+
+
+class PurePursuitAgent:
+    """Pure pursuit on the course's minimum-curvature racing line with its speed profile."""
+
+    def __init__(self, course: Course, params: VehicleParams):
+        self.follower = _pure_pursuit(course, params)
+
+    def reset(self) -> None:
+        """Pure pursuit keeps no state between decisions."""
+
+    def act(self, state: SimState) -> tuple[float, float]:
+        """Pure pursuit's references."""
+        speed, steering = self.follower(state)
+        return float(speed), float(steering)
+
+
+class FollowTheGapAgent:
+    """The Follow-the-Gap method on the range readings."""
+
+    def __init__(self, config: SimConfig, params: VehicleParams):
+        self.planner = FollowTheGap(config, params)
+
+    def reset(self) -> None:
+        """Follow-the-Gap keeps no state between decisions."""
+
+    def act(self, state: SimState) -> tuple[float, float]:
+        """Follow-the-Gap's references."""
+        speed, steering = self.planner(state)
+        return float(speed), float(steering)
+
+
+class PolicyAgent:
+    """The modification planner driven by a trained actor without exploration noise."""
+
+    def __init__(self, planner: ModificationPlanner, actor):
+        self.planner = planner
+        self.actor = actor
+
+    def reset(self) -> None:
+        """The actor is a feed-forward network: nothing to forget."""
+
+    def act(self, state: SimState) -> tuple[float, float]:
+        """pure pursuit's references with the actor's steering correction."""
+        follower_refs = self.planner.follow(state)
+        observation = self.planner.observe(state, follower_refs)
+        vector = np.concatenate([observation[key].ravel() for key in POLICY_KEYS]).astype(np.float32)
+        return self.planner.references(follower_refs, self.actor(vector))
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    """A parsed agent name: a baseline, or a run directory with an optional checkpoint."""
+
+    name: str
+    """As given on the command line."""
+    run_dir: Path | None = None
+    """Training run directory, None for a baseline."""
+    checkpoint: str | None = None
+    """Checkpoint file of the run (None: its final one)."""
+
+    @classmethod
+    def parse(cls, text: str) -> "AgentSpec":
+        """`pure_pursuit`, `follow_the_gap`, `RUN_DIR` or `RUN_DIR:CHECKPOINT`."""
+        if text in BASELINES:
+            return cls(text)
+        run_dir, _, checkpoint = text.partition(":")
+        if not (Path(run_dir) / "config.json").is_file():
+            raise ValueError(
+                f"unknown agent {text!r}: not one of {', '.join(BASELINES)}, and {run_dir!r} is not a training run "
+                "directory (no config.json)"
+            )
+        return cls(text, Path(run_dir), checkpoint or None)
+
+    @property
+    def task(self) -> str:
+        """The task a run trained on, or the baseline's name."""
+        if self.run_dir is None:
+            return self.name
+        return json.loads((self.run_dir / "config.json").read_text())["env"]["task"]
+
+    def sim_config(self) -> SimConfig:
+        """The simulator settings the agent expects (a policy reads as many beams as it was trained with)."""
+        return SimConfig()
+
+
+def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: SimConfig) -> Agent:
+    """The agent a spec names, on this course."""
+    if spec.name == "pure_pursuit":
+        return PurePursuitAgent(course, params)
+    if spec.name == "follow_the_gap":
+        return FollowTheGapAgent(config, params)
+    planner = ModificationPlanner(_pure_pursuit(course, params), params, config)
+    return PolicyAgent(planner, load_policy(spec.run_dir, spec.checkpoint))
+
+
+def load_policy(run_dir, checkpoint=None):
+    """The deterministic actor of a training run, as a function of the flat observation vector to an action."""
+    raise NotImplementedError("training runs are not loadable yet")

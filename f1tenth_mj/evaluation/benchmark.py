@@ -1,0 +1,249 @@
+"""The paper's benchmarks: N laps of one agent, each from the start pose at rest, every episode accounted for.
+
+Episode n of an evaluation seeded S draws its obstacles from `np.random.default_rng([S, n])`, so the results
+do not depend on how the episodes are spread over worker processes.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import multiprocessing
+from typing import Callable
+
+import numpy as np
+
+from f1tenth_mj.envs import Course, load_course
+from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
+from f1tenth_mj.sim import make_simulator
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.obstacles import sample_obstacles
+from f1tenth_mj.vehicle import VehicleParams
+
+OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
+"""How an episode ends; exactly one per episode."""
+
+SIMULATORS = ("mujoco", "kinematic")
+"""Simulators an evaluation runs in."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Episode:
+    """One evaluated lap attempt."""
+
+    agent: str
+    """Agent name as given."""
+    episode: int
+    """Index of the episode within the evaluation."""
+    outcome: str
+    """One of OUTCOMES."""
+    lap_time: float
+    """Time of the completed lap (s), NaN unless completed."""
+    time: float
+    """Simulated time when the episode ended (s)."""
+    progress: float
+    """Fraction of the lap driven along the center line."""
+    num_obstacles: int
+    """Obstacles on the track."""
+    x: float
+    """Final x of the car (m): where it crashed, for a crash."""
+    y: float
+    """Final y of the car (m)."""
+
+
+@dataclasses.dataclass
+class Trajectory:
+    """The poses and speeds of one episode at the control rate, with its obstacles and outcome."""
+
+    poses: np.ndarray
+    """(T, 3) x, y, yaw."""
+    speeds: np.ndarray
+    """(T,) longitudinal speed (m/s)."""
+    obstacles: np.ndarray
+    """(K, 3) x, y, yaw of the obstacle centres."""
+    outcome: str = ""
+    """One of OUTCOMES once the episode ended."""
+
+    @classmethod
+    def recorder(cls, obstacles) -> tuple["Trajectory", Callable[[Simulator, SimState], None]]:
+        """An empty trajectory and the step callback of run_episode that fills it."""
+        poses, speeds = [], []
+        trajectory = cls(np.zeros((0, 3)), np.zeros(0), np.asarray(obstacles).reshape(-1, 3))
+
+        def record(sim, state):
+            poses.append(np.array(state.pose, dtype=float))
+            speeds.append(state.speed)
+            trajectory.poses, trajectory.speeds = np.array(poses), np.array(speeds)
+
+        return trajectory, record
+
+
+def default_time_limit(course: Course) -> float:
+    """Three planned lap times plus 5 s: the tasks' own episode limit."""
+    return 3.0 * course.mincurve.lap_time + 5.0
+
+
+def episode_obstacles(course: Course, config: SimConfig, seed: int, episode: int, enabled: bool) -> np.ndarray:
+    """The obstacles of episode `episode` of an evaluation seeded `seed` (none when disabled)."""
+    if not enabled:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng([seed, episode])
+    low, high = config.num_obstacles
+    count = int(rng.integers(low, high + 1))
+    return sample_obstacles(course.track, rng, count, size=config.obstacle_size)
+
+
+def outcome_of(state: SimState, time_limit: float) -> str | None:
+    """How the episode ended at this state, or None while it goes on."""
+    if state.physics_failure:
+        return "physics_failure"
+    if state.crashed:
+        return "crashed"
+    if state.laps >= 1:
+        return "completed"
+    if state.time >= time_limit - 1e-9:
+        return "timeout"
+    return None
+
+
+def run_episode(
+    sim: Simulator,
+    agent: Agent,
+    obstacles: np.ndarray,
+    time_limit: float,
+    on_step: Callable[[Simulator, SimState], None] | None = None,
+) -> tuple[str, SimState]:
+    """Drives one episode from the start pose at rest to its end; `on_step(sim, state)` sees every control step."""
+    state = sim.reset(obstacles=obstacles)
+    agent.reset()
+    every = sim.config.planner_every
+    if on_step is not None:
+        on_step(sim, state)
+    while (outcome := outcome_of(state, time_limit)) is None:
+        speed, steering = agent.act(state)
+        if on_step is None:
+            state = sim.step(speed, steering, n_steps=every)
+            continue
+        # One control step at a time for the callback; the references are held exactly as n_steps holds them.
+        for _ in range(every):
+            state = sim.step(speed, steering)
+            on_step(sim, state)
+            if state.crashed or state.physics_failure:
+                break
+    return outcome, state
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """Everything a worker needs to rebuild the evaluation: picklable, so it crosses process boundaries."""
+
+    agent: str
+    track: str
+    simulator: str
+    obstacles: bool
+    seed: int
+    time_limit: float | None = None
+
+
+class Evaluator:
+    """One simulator and one agent on one course, built once and run for many episodes."""
+
+    def __init__(self, setup: Setup, params: VehicleParams | None = None):
+        if setup.simulator not in SIMULATORS:
+            raise ValueError(f"unknown simulator {setup.simulator!r}; choose one of {', '.join(SIMULATORS)}")
+        self.setup = setup
+        self.params = params or VehicleParams()
+        spec = AgentSpec.parse(setup.agent)
+        self.config = spec.sim_config()
+        self.course = load_course(setup.track, self.params)
+        self.sim = make_simulator(setup.simulator, self.course.track, self.params, self.config)
+        self.agent = make_agent(spec, self.course, self.params, self.config)
+        self.time_limit = setup.time_limit or default_time_limit(self.course)
+        if not self.time_limit > 0:
+            raise ValueError(f"time_limit must be positive, got {setup.time_limit!r}")
+
+    def obstacles(self, episode: int) -> np.ndarray:
+        """The obstacles of an episode."""
+        return episode_obstacles(self.course, self.config, self.setup.seed, episode, self.setup.obstacles)
+
+    def episode(self, index: int, on_step=None) -> Episode:
+        """Runs episode `index`."""
+        obstacles = self.obstacles(index)
+        outcome, state = run_episode(self.sim, self.agent, obstacles, self.time_limit, on_step)
+        return Episode(
+            agent=self.setup.agent,
+            episode=index,
+            outcome=outcome,
+            lap_time=float(state.lap_times[0]) if outcome == "completed" else float("nan"),
+            time=float(state.time),
+            progress=float(state.progress / self.course.track.length),
+            num_obstacles=len(obstacles),
+            x=float(state.pose[0]),
+            y=float(state.pose[1]),
+        )
+
+    def trajectory(self, index: int) -> Trajectory:
+        """Episode `index` again, recorded at the control rate."""
+        trajectory, record = Trajectory.recorder(self.obstacles(index))
+        trajectory.outcome = self.episode(index, on_step=record).outcome
+        return trajectory
+
+
+_WORKER: Evaluator | None = None
+
+
+def _init_worker(setup: Setup) -> None:
+    global _WORKER
+    _WORKER = Evaluator(setup)
+
+
+def _worker_episode(index: int) -> Episode:
+    return _WORKER.episode(index)
+
+
+def evaluate(setup: Setup, laps: int, workers: int = 2, progress: Callable[[int], None] | None = None) -> list[Episode]:
+    """`laps` episodes of an agent, in order of episode index; `progress(n)` is told of each finished one."""
+    if laps < 1:
+        raise ValueError(f"laps must be >= 1, got {laps!r}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    if workers == 1:
+        evaluator = Evaluator(setup)
+        episodes = []
+        for index in range(laps):
+            episodes.append(evaluator.episode(index))
+            if progress:
+                progress(1)
+        return episodes
+    # spawn, not fork: forking a process that holds torch's threads or a GL context can hang.
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(workers, context, _init_worker, (setup,)) as pool:
+        episodes = []
+        for episode in pool.map(_worker_episode, range(laps), chunksize=max(1, min(32, laps // (4 * workers)))):
+            episodes.append(episode)
+            if progress:
+                progress(1)
+    return episodes
+
+
+def summarize(episodes: list[Episode], **extra) -> dict:
+    """Counts per outcome, the completion rate, and the lap time over completed laps (mean, spread, best)."""
+    if not episodes:
+        raise ValueError("no episodes to summarise")
+    counts = {outcome: sum(e.outcome == outcome for e in episodes) for outcome in OUTCOMES}
+    times = np.array([e.lap_time for e in episodes if e.outcome == "completed"])
+    stat = (lambda f: float(f(times))) if len(times) else (lambda f: None)
+    return dict(
+        agent=episodes[0].agent,
+        **extra,
+        laps=len(episodes),
+        completed=counts["completed"],
+        crashed=counts["crashed"],
+        timeouts=counts["timeout"],
+        physics_failures=counts["physics_failure"],
+        completion_rate=counts["completed"] / len(episodes),
+        mean_laptime_s=stat(np.mean),
+        std_laptime_s=stat(np.std),
+        min_laptime_s=stat(np.min),
+        mean_progress=float(np.mean([e.progress for e in episodes])),
+    )

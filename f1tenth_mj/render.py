@@ -1,0 +1,194 @@
+"""Offscreen videos of one episode through MuJoCo's renderer: chase and top-down cameras, rays, racing line.
+
+A MuJoCo episode is drawn from the simulator's own model and data; a kinematic episode is replayed in the
+same scene by placing the car's free joint at each pose. Frames go to an H.264 MP4 through imageio-ffmpeg.
+"""
+
+from __future__ import annotations
+
+import os
+
+# MuJoCo picks its OpenGL back end when first imported: headless EGL (Mesa on CPU machines) unless the
+# user chose another. make_renderer falls back to OSMesa if EGL cannot start.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from pathlib import Path  # noqa: E402
+
+import imageio  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from f1tenth_mj import scene  # noqa: E402
+from f1tenth_mj.sim import car_model  # noqa: E402
+from f1tenth_mj.sim.base import SimConfig, SimState  # noqa: E402
+from f1tenth_mj.sim.rays import RAY_HEIGHT  # noqa: E402
+
+CAMERAS = ("chase", "top", "both")
+"""Views of a video: the car's chase camera, the scene's top-down camera, or both side by side."""
+
+_RAY_RGBA = (0.1, 0.9, 0.2, 1.0)
+_RAY_HIT_RGBA = (1.0, 0.2, 0.1, 1.0)
+_LINE_RGBA = (0.2, 0.6, 1.0, 1.0)
+_LINE_HEIGHT = 0.01
+_LINE_SPACING = 0.25
+_LINE_SEGMENTS = 600
+"""Vertex spacing (m) and most segments of the drawn racing line: one geom per segment keeps it cheap to draw."""
+
+
+def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """An offscreen renderer; OSMesa if the chosen back end (EGL by default) fails to start."""
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as error:  # noqa: BLE001  (EGL fails with several exception types)
+        if os.environ["MUJOCO_GL"].lower() != "egl":
+            raise
+        from mujoco import osmesa  # noqa: PLC0415
+        from mujoco.rendering.classic import gl_context  # noqa: PLC0415
+
+        gl_context.GLContext = osmesa.GLContext
+        try:
+            return mujoco.Renderer(model, height=height, width=width)
+        except Exception:
+            raise RuntimeError(f"offscreen rendering failed with EGL ({error}) and with OSMesa") from error
+
+
+def camera_id(model: mujoco.MjModel, name: str) -> int:
+    """The camera of that name, or of that name under an attachment prefix (the car's `chase`)."""
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) or "" for i in range(model.ncam)]
+    if name in names:
+        return names.index(name)
+    for i, full in enumerate(names):
+        if full.endswith(name) and not full[-len(name) - 1].isalnum():
+            return i
+    raise ValueError(f"no camera {name!r} in the model; cameras: {', '.join(names)}")
+
+
+def add_line(scene_: mujoco.MjvScene, start, end, rgba, width: float = 2.0) -> None:
+    """Appends a line segment to a scene, ignored once the scene is full."""
+    if scene_.ngeom >= scene_.maxgeom:
+        return
+    geom = scene_.geoms[scene_.ngeom]
+    mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+    mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width, np.asarray(start, float), np.asarray(end, float))
+    scene_.ngeom += 1
+
+
+def ray_segments(state: SimState, config: SimConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start (3,), ends (B, 3) and hit flags (B,) of the range-finder beams at this state."""
+    x, y, yaw = state.pose
+    angles = yaw + config.beam_angles
+    ranges = np.nan_to_num(np.asarray(state.ranges, float), nan=config.max_range)
+    ends = np.stack([x + ranges * np.cos(angles), y + ranges * np.sin(angles), np.full_like(ranges, RAY_HEIGHT)], 1)
+    return np.array([x, y, RAY_HEIGHT]), ends, ranges < config.max_range - 1e-6
+
+
+class FrameRenderer:
+    """Draws frames of a model's data from one or two cameras, with optional rays and racing line."""
+
+    def __init__(self, model, camera: str = "chase", width: int = 640, height: int = 480,
+                 raceline_xy=None, config: SimConfig | None = None):
+        if camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}; choose one of {', '.join(CAMERAS)}")
+        if width < 16 or height < 16 or width % 2 or height % 2:
+            raise ValueError(f"width and height must be even and >= 16 (H.264), got {width}x{height}")
+        names = ("chase", "top") if camera == "both" else (camera,)
+        self.cameras = [camera_id(model, name) for name in names]
+        self.renderer = make_renderer(model, width, height)
+        # The visual wall mesh and car meshes only: the collision boxes would draw every wall twice.
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[1] = self.option.geomgroup[3] = 0
+        self.config = config
+        self.line = None
+        if raceline_xy is not None:
+            xy = np.asarray(raceline_xy, float)
+            length = np.linalg.norm(xy - np.roll(xy, 1, axis=0), axis=1).sum()
+            count = int(np.clip(length / _LINE_SPACING, 3, min(_LINE_SEGMENTS, len(xy))))
+            xy = xy[np.linspace(0, len(xy), count, endpoint=False).astype(int)]
+            self.line = np.column_stack([xy, np.full(len(xy), _LINE_HEIGHT)])
+
+    def frame(self, data: mujoco.MjData, state: SimState | None = None) -> np.ndarray:
+        """One (H, W or 2W, 3) uint8 image; rays drawn when a state and a config are given."""
+        images = []
+        for camera in self.cameras:
+            self.renderer.update_scene(data, camera=camera, scene_option=self.option)
+            self._decorate(self.renderer.scene, state)
+            images.append(self.renderer.render())
+        return np.concatenate(images, axis=1)
+
+    def _decorate(self, scene_: mujoco.MjvScene, state: SimState | None) -> None:
+        if self.line is not None:
+            for a, b in zip(self.line, np.roll(self.line, -1, axis=0)):
+                add_line(scene_, a, b, _LINE_RGBA, width=3.0)
+        if state is not None and self.config is not None:
+            start, ends, hits = ray_segments(state, self.config)
+            for end, hit in zip(ends, hits):
+                add_line(scene_, start, end, _RAY_HIT_RGBA if hit else _RAY_RGBA)
+
+    def close(self) -> None:
+        """Frees the GL context."""
+        self.renderer.close()
+
+
+class PoseReplay:
+    """The track scene with the MuJoCo car, posed from kinematic states: a kinematic episode's stand-in."""
+
+    def __init__(self, track, params, config: SimConfig, prefix: str = "car/"):
+        spec = scene.track_spec(track, num_obstacle_slots=config.num_obstacles[1], obstacle_size=config.obstacle_size)
+        car_model.attach_car(spec, params, prefix=prefix)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.params = params
+        self._chassis = self.model.joint(f"{prefix}chassis").qposadr[0]
+        self._steer = [self.model.joint(f"{prefix}{wheel}_steer").qposadr[0] for wheel in car_model.FRONT_WHEELS]
+
+    def show(self, state: SimState, obstacles) -> mujoco.MjData:
+        """Poses the car (chassis at its ride height, front wheels at their Ackermann angles) and the obstacles."""
+        x, y, yaw = state.pose
+        self.data.qpos[self._chassis:self._chassis + 7] = (x, y, self.params.cg_height, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))
+        self.data.qpos[self._steer] = car_model.ackermann_angles(state.steering, self.params)
+        scene.set_obstacles(self.model, self.data, obstacles)
+        # Positions and cameras only: nothing of the dynamics is needed to draw a pose.
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        return self.data
+
+
+def write_video(path, frames, fps: int) -> Path:
+    """Encodes (H, W, 3) uint8 frames as an H.264 MP4."""
+    path = Path(path)
+    if fps < 1:
+        raise ValueError(f"fps must be >= 1, got {fps!r}")
+    frames = list(frames)
+    if not frames:
+        raise ValueError("no frames to write")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p",
+                            macro_block_size=2, ffmpeg_log_level="error") as writer:
+        for frame in frames:
+            writer.append_data(frame)
+    return path
+
+
+def render_episode(evaluator, episode: int = 0, camera: str = "chase", width: int = 640, height: int = 480,
+                   fps: int = 30, rays: bool = False, raceline: bool = False) -> tuple[list[np.ndarray], str]:
+    """The frames of one episode of an evaluation (`benchmark.Evaluator`), and how the episode ended."""
+    sim, config = evaluator.sim, evaluator.config
+    obstacles = evaluator.obstacles(episode)
+    replay = None if hasattr(sim, "data") else PoseReplay(evaluator.course.track, evaluator.params, config)
+    model = sim.model if replay is None else replay.model
+    line = evaluator.course.mincurve.line.xy if raceline else None
+    renderer = FrameRenderer(model, camera, width, height, line, config if rays else None)
+    frames = []
+
+    def capture(sim_, state):
+        # Frames fall on the first control step at or after each frame time.
+        if state.time + 1e-9 < len(frames) / fps:
+            return
+        data = sim_.data if replay is None else replay.show(state, obstacles)
+        frames.append(renderer.frame(data, state))
+
+    try:
+        outcome = evaluator.episode(episode, on_step=capture).outcome
+    finally:
+        renderer.close()
+    return frames, outcome

@@ -1,0 +1,87 @@
+"""Evaluates agents on the paper's benchmarks and writes episodes, summaries, a comparison table and figures.
+
+    python scripts/evaluate.py pure_pursuit follow_the_gap runs/cth --track porto --obstacles --out results/b2
+
+Benchmark 1 is the default (no obstacles, lap time); Benchmark 2 is --obstacles. The summary JSON is printed last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from f1tenth_mj.evaluation import benchmark, plots, tables
+from f1tenth_mj.evaluation.agents import AgentSpec
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("agents", nargs="+", metavar="AGENT",
+                        help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
+    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
+    parser.add_argument("--simulator", default="mujoco", choices=benchmark.SIMULATORS, help="simulator to race in")
+    parser.add_argument("--obstacles", action="store_true", help="random obstacles per lap (Benchmark 2)")
+    parser.add_argument("--laps", type=int, default=1000, help="episodes per agent, each one lap from the start")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' obstacles")
+    parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
+    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser.parse_args(argv)
+
+
+def write_episodes(path: Path, episodes: list[benchmark.Episode]) -> None:
+    """One CSV row per episode of every agent."""
+    fields = [f.name for f in dataclasses.fields(benchmark.Episode)]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(dataclasses.asdict(e) for e in episodes)
+
+
+def main(argv=None) -> list[dict] | dict:
+    """Runs the evaluation and writes DIR/episodes.csv, summary.json, figures and (several agents) the comparison."""
+    args = parse_args(argv)
+    specs = [AgentSpec.parse(text) for text in args.agents]  # fail on a bad name before any work
+    args.out.mkdir(parents=True, exist_ok=True)
+    episodes, summaries = [], []
+    for spec in specs:
+        setup = benchmark.Setup(spec.name, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+        start = time.perf_counter()
+        with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
+            results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update)
+        wall = time.perf_counter() - start
+        episodes += results
+        summaries.append(benchmark.summarize(
+            results, task=spec.task, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
+            seed=args.seed, wall_s=round(wall, 2),
+        ))
+        evaluator = benchmark.Evaluator(setup)
+        trajectory = evaluator.trajectory(0)
+        ax = plots.plot_trajectory(evaluator.course.track, trajectory, evaluator.course.mincurve.line,
+                                   evaluator.config.obstacle_size, title=f"{tables.row_name(spec.task)}: episode 0")
+        plots.save(ax, args.out / f"trajectory_{_file_name(spec.name)}.png")
+    write_episodes(args.out / "episodes.csv", episodes)
+    if len(summaries) > 1:
+        tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))
+        plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
+    result = summaries[0] if len(summaries) == 1 else summaries
+    (args.out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result))
+    return result
+
+
+def _file_name(agent: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in agent.strip("/"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""Renders one episode of an agent offscreen to an H.264 MP4 (chase and/or top-down camera).
+
+    python scripts/render.py pure_pursuit --track porto --simulator kinematic --camera both --rays --out lap.mp4
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from f1tenth_mj import render  # noqa: E402
+from f1tenth_mj.evaluation import benchmark  # noqa: E402
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("agent", help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
+    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
+    parser.add_argument("--simulator", default="mujoco", choices=benchmark.SIMULATORS, help="simulator to race in")
+    parser.add_argument("--obstacles", action="store_true", help="random obstacles, as in Benchmark 2")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the obstacles")
+    parser.add_argument("--episode", type=int, default=0, help="episode index of the evaluation to render")
+    parser.add_argument("--camera", default="chase", choices=render.CAMERAS, help="view; both puts them side by side")
+    parser.add_argument("--rays", action="store_true", help="draw the range-finder beams")
+    parser.add_argument("--raceline", action="store_true", help="draw the racing line")
+    parser.add_argument("--fps", type=int, default=30, help="frames per simulated second")
+    parser.add_argument("--width", type=int, default=640, help="width of one camera's image (px, even)")
+    parser.add_argument("--height", type=int, default=480, help="height of the images (px, even)")
+    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
+    parser.add_argument("--out", required=True, type=Path, help="output MP4")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    """Renders the episode, writes the video and prints a line of JSON about it."""
+    args = parse_args(argv)
+    setup = benchmark.Setup(args.agent, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+    evaluator = benchmark.Evaluator(setup)
+    start = time.perf_counter()
+    frames, outcome = render.render_episode(evaluator, args.episode, args.camera, args.width, args.height,
+                                            args.fps, args.rays, args.raceline)
+    render_s = time.perf_counter() - start
+    render.write_video(args.out, frames, args.fps)
+    result = dict(out=str(args.out), outcome=outcome, frames=len(frames), seconds=len(frames) / args.fps,
+                  render_s=round(render_s, 2), render_fps=round(len(frames) / render_s, 1))
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
