@@ -11,19 +11,19 @@
   -->
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.002" integrator="implicitfast"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic"/>
 
   <default>
     <default class="f1tenth">
       <default class="steering">
-        <joint axis="0 0 1" range="-0.48 0.48" armature="0.001"/>
-        <position kp="50" dampratio="1" ctrlrange="-0.48 0.48"/>
+        <joint axis="0 0 1" range="-0.519779 0.519779" armature="0.001"/>
+        <position kp="50" dampratio="1" ctrlrange="-0.472526 0.472526"/>
       </default>
       <default class="wheel">
         <joint axis="0 1 0" armature="0.0001"/>
       </default>
       <default class="drive">
-        <velocity kv="500" gear="0.05" forcerange="-35.6 35.6"/>
+        <velocity kv="500" gear="0.05" forcerange="-35.5674 35.5674"/>
       </default>
       <default class="visual">
         <geom group="2" contype="0" conaffinity="0" density="0" material="carbon"/>
@@ -37,9 +37,11 @@
       <default class="collision">
         <geom group="3"/>
         <default class="chassis_collision">
-          <!-- The box is the footprint shrunk by its margin: contacts start at the footprint's edge,
-               a few millimetres of travel before the box itself would touch, so no wall is tunnelled. -->
-          <geom type="box" contype="1" conaffinity="0" margin="0.02" size="0.27 0.135 0.03"/>
+          <!-- The box is the footprint shrunk by its margin: contacts start at the footprint's edge. A stiff,
+               nearly hard contact (dominating the walls' own parameters through solmix) stops the car within a
+               physics step, so that even at 20 m/s it never reaches the middle of a one-cell-thick wall. -->
+          <geom type="box" contype="1" conaffinity="0" margin="0.02" size="0.27 0.135 0.03"
+            solref="0.004 1" solimp="0.99 0.999 0.001 0.5 2" solmix="1000"/>
         </default>
         <default class="tyre">
           <geom type="sphere" size="0.05" contype="0" conaffinity="0" condim="3" friction="1 0.005 0.0001"/>

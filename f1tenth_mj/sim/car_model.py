@@ -93,7 +93,11 @@ def attach_car(scene: mujoco.MjSpec, params: VehicleParams | None = None, pose=(
     # The stiff wheel servos need their damping integrated implicitly (explicit Euler or RK4 lets wheel and
     # chassis speeds disagree); the scene keeps its own time step.
     scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # A round friction cone: the pyramidal one grips more along the world axes than between them, so a car
+    # launched at full throttle at 16 degrees to x would yaw.
+    scene.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     car.option.timestep = scene.option.timestep
+    car.option.cone = scene.option.cone
     scene.attach(car, prefix=prefix, frame=frame)
     for name in WHEELS:
         scene.add_pair(

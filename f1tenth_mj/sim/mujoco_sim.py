@@ -1,0 +1,327 @@
+"""The MuJoCo simulator: the Ackermann car of assets/car attached to the track scene.
+
+`MujocoCar` is the car in any compiled scene (the paper's speed and steering loops, physics steps, crash and
+failure checks); `MujocoSim` puts it on a track with the shared range finder, lap counter and projection.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from f1tenth_mj import scene as scene_lib
+from f1tenth_mj.sim import car_model
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.laps import LapCounter
+from f1tenth_mj.sim.rays import OBSTACLE_GROUP, WALL_GROUP, Boxes, RayCaster
+from f1tenth_mj.vehicle import VehicleParams
+
+PREFIX = "car/"
+"""Name prefix of the car's elements in the scene."""
+
+SETTLE_TIME = 0.3
+"""Time (s) the car rests on the floor once after compiling, to find the rest pose every reset starts from."""
+
+# Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
+_WALL_REACH_MARGIN = 0.2
+
+# Below this planar speed (m/s) the slip angle reads 0: the direction of a car at rest is meaningless.
+_MIN_SLIP_SPEED = 1e-3
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    """Unit quaternion of a rotation by yaw about z."""
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+class NearbyWalls:
+    """The wall boxes within reach of the car, moved each control step into a few mocap proxy boxes.
+
+    MuJoCo computes the pose of every geom at every physics step, so the hundreds of wall boxes of a track
+    would cost more than the car itself. Only the walls that the car can touch before the next control step
+    take part in the physics: the range finder's grid (rays.Boxes.index) lists, per cell, the wall boxes
+    within `reach` of the cell, and the proxies take their poses and sizes whenever the car enters another cell.
+    """
+
+    def __init__(self, scene: mujoco.MjModel, boxes: Boxes, reach: float, cell_size: float = 0.5):
+        self.index = boxes.index(reach, cell_size)
+        # The scene's wall geoms in the order of the grid's rows (matched by centre), then an idle proxy's
+        # place for the grid's padding: small and buried.
+        walls = np.flatnonzero(scene.geom_group == WALL_GROUP)
+        _, nearest = cKDTree(scene.geom_pos[walls, :2]).query(boxes.fixed[:, :2])
+        walls = walls[nearest]
+        self._pos = np.vstack([scene.geom_pos[walls], [0.0, 0.0, scene_lib.PARK_DEPTH]])
+        self._quat = np.vstack([scene.geom_quat[walls], [1.0, 0.0, 0.0, 0.0]])
+        self._size = np.vstack([scene.geom_size[walls], [0.01, 0.01, 0.01]])
+        self._cell = None
+
+    @property
+    def count(self) -> int:
+        """Proxies needed: the most boxes any cell lists."""
+        return self.index.table.shape[1]
+
+    def add_proxies(self, spec: mujoco.MjSpec) -> None:
+        """Add the proxy boxes (geom group 1, like the walls; invisible) to a scene spec."""
+        for i in range(self.count):
+            body = spec.worldbody.add_body(name=f"wall_proxy_{i}", mocap=True, pos=self._pos[-1])
+            body.add_geom(name=f"wall_proxy_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=self._size[-1],
+                          group=WALL_GROUP, rgba=[0.0, 0.0, 0.0, 0.0])
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Find the proxies in the compiled model."""
+        self._mocap = np.array([model.body(f"wall_proxy_{i}").mocapid[0] for i in range(self.count)], dtype=int)
+        self._geoms = np.array([model.geom(f"wall_proxy_{i}").id for i in range(self.count)], dtype=int)
+        self._cell = None
+
+    def update(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float, force: bool = False) -> None:
+        """Give the proxies the boxes listed for the cell of (x, y), if that is another cell than last time (or force)."""
+        cell = int(self.index.cells(np.array([[x, y]]))[0])
+        if cell == self._cell and not force:
+            return
+        self._cell = cell
+        rows = self.index.table[cell]
+        data.mocap_pos[self._mocap] = self._pos[rows]
+        data.mocap_quat[self._mocap] = self._quat[rows]
+        size = self._size[rows]
+        # The collision detector reads a box's size, bounding radius and bounding box from the model.
+        model.geom_size[self._geoms] = size
+        model.geom_rbound[self._geoms] = np.linalg.norm(size, axis=1)
+        model.geom_aabb[self._geoms, 3:] = size
+
+
+class MujocoCar:
+    """The car of car_model attached to a scene spec (compiled here, once): references in, physics out.
+
+    The car is steered and driven as in the paper: the bicycle angle follows steering_gain (ref - angle) at
+    most max_steering_rate, the speed setpoint follows speed_gain (ref - setpoint) within the acceleration
+    limits; stiff servos then turn the front wheels to the Ackermann angles and the axles to the setpoint.
+    """
+
+    def __init__(self, scene: mujoco.MjSpec, params: VehicleParams | None = None, config: SimConfig | None = None,
+                 pose=(0.0, 0.0, 0.0), walls: NearbyWalls | None = None):
+        self.params = params or VehicleParams()
+        self.config = config or SimConfig()
+        scene.option.timestep = self.config.physics_dt
+        if walls is not None:
+            walls.add_proxies(scene)
+        car_model.attach_car(scene, self.params, pose, prefix=PREFIX)
+        self.model = scene.compile()
+        self.data = mujoco.MjData(self.model)
+        self._walls = walls
+        if walls is not None:
+            walls.bind(self.model)
+        self._substeps = round(self.config.control_dt / self.config.physics_dt)
+
+        m = self.model
+        self._chassis = m.body(f"{PREFIX}chassis").id
+        self._root_qpos = m.jnt_qposadr[m.joint(f"{PREFIX}chassis").id]
+        self._root_qvel = m.jnt_dofadr[m.joint(f"{PREFIX}chassis").id]
+        self._steer_qpos = [m.jnt_qposadr[m.joint(f"{PREFIX}{w}_steer").id] for w in car_model.FRONT_WHEELS]
+        self._wheel_dof = [m.jnt_dofadr[m.joint(f"{PREFIX}{w}_wheel").id] for w in car_model.WHEELS]
+        self._ctrl = [m.actuator(f"{PREFIX}{name}").id for name in car_model.ACTUATORS]
+        self._car_geom = m.body_rootid[m.geom_bodyid] == self._chassis
+        self._hazard_geom = np.isin(m.geom_group, (WALL_GROUP, OBSTACLE_GROUP)) & ~self._car_geom
+
+        self._speed = 0.0  # speed setpoint of the drive (m/s)
+        self._steering = 0.0  # commanded bicycle angle (rad)
+        self.crashed = False
+        self.failed = False
+        self._rest = self._settle(pose)
+
+    def _settle(self, pose) -> np.ndarray:
+        """The car's qpos at rest on the floor, relative to pose: sunk into the tyre contacts, joints settled."""
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        mujoco.mj_step(self.model, d, nstep=round(SETTLE_TIME / self.config.physics_dt))
+        if d.warning.number.any():
+            raise RuntimeError("the car did not come to rest on the floor: its model is unstable")
+        rest = d.qpos.copy()
+        root = slice(self._root_qpos, self._root_qpos + 7)
+        # Express the settled pose relative to pose, so that any reset pose gets the same sink and tilt.
+        relative = np.empty(4)
+        mujoco.mju_mulQuat(relative, _yaw_quat(-float(pose[2])), rest[root][3:])
+        rest[root] = [0.0, 0.0, rest[root][2], *relative]
+        return rest
+
+    def reset(self, pose) -> None:
+        """The car at rest at pose (x, y, yaw of the centre of gravity); the caller places obstacles, then calls forward()."""
+        x, y, yaw = (float(v) for v in pose)
+        if not all(math.isfinite(v) for v in (x, y, yaw)):
+            raise ValueError(f"pose must be finite, got {pose!r}")
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[:] = self._rest
+        root = self._root_qpos
+        d.qpos[root:root + 2] = x, y
+        mujoco.mju_mulQuat(d.qpos[root + 3:root + 7], _yaw_quat(yaw), self._rest[root + 3:root + 7].copy())
+        if self._walls is not None:
+            self._walls.update(self.model, d, x, y, force=True)
+        self._speed = self._steering = 0.0
+        self.crashed = self.failed = False
+
+    def forward(self) -> None:
+        """Recompute the derived quantities (positions, contacts) of the current state, and check it."""
+        mujoco.mj_forward(self.model, self.data)
+        self.crashed = self._touching_hazard()
+        self.failed = self._diverged()
+
+    def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> int:
+        """Run n_steps control steps; stop after one that crashes or fails. Returns the steps run."""
+        if self.crashed or self.failed:
+            return 0
+        speed_ref, steering_ref = float(speed_ref), float(steering_ref)
+        if not (math.isfinite(speed_ref) and math.isfinite(steering_ref)):
+            self.failed = True
+            return 0
+        p, dt = self.params, self.config.control_dt
+        speed_ref = min(max(speed_ref, -p.max_speed), p.max_speed)
+        steering_ref = min(max(steering_ref, -p.max_steering), p.max_steering)
+        m, d, ctrl, root, walls = self.model, self.data, self.data.ctrl, self._root_qpos, self._walls
+        for i in range(n_steps):
+            if walls is not None:
+                walls.update(m, d, d.qpos[root], d.qpos[root + 1])
+            accel = min(max(p.speed_gain * (speed_ref - self._speed), -p.max_decel), p.max_accel)
+            self._speed += accel * dt
+            rate = min(max(p.steering_gain * (steering_ref - self._steering), -p.max_steering_rate), p.max_steering_rate)
+            self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
+            left, right = car_model.ackermann_angles(self._steering, p)
+            ctrl[self._ctrl] = left, right, self._speed * car_model.front_axle_speed_ratio(self._steering), self._speed
+            mujoco.mj_step(m, d, nstep=self._substeps)
+            if d.warning.number.any():
+                self.failed = True
+                return i + 1
+            if self._touching_hazard():
+                self.crashed = True
+                return i + 1
+        self.failed = self._diverged()
+        return n_steps
+
+    def _touching_hazard(self) -> bool:
+        """Whether a car geom touches a wall or an obstacle (all its contacts are real: its gap is 0)."""
+        geom = self.data.contact.geom
+        return bool(np.any(self._car_geom[geom[:, 0]] & self._hazard_geom[geom[:, 1]])
+                    or np.any(self._car_geom[geom[:, 1]] & self._hazard_geom[geom[:, 0]]))
+
+    def _diverged(self) -> bool:
+        """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
+        d = self.data
+        return bool(d.warning.number.any()) or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(x, y, yaw) of the chassis frame, the centre of gravity."""
+        xpos, xmat = self.data.xpos[self._chassis], self.data.xmat[self._chassis]
+        return np.array([xpos[0], xpos[1], math.atan2(xmat[3], xmat[0])])
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """(longitudinal, lateral) speed of the centre of gravity in the body frame (m/s), and yaw rate (rad/s)."""
+        rotation = self.data.xmat[self._chassis].reshape(3, 3)
+        qvel = self.data.qvel[self._root_qvel:self._root_qvel + 6]
+        linear = rotation.T @ qvel[:3]  # the free joint's linear velocity is in the world frame
+        yaw_rate = rotation[2] @ qvel[3:]  # its angular velocity in the body frame
+        return float(linear[0]), float(linear[1]), float(yaw_rate)
+
+    @property
+    def steering(self) -> float:
+        """The bicycle-model angle (rad) implied by the two front-wheel steering joints."""
+        left, right = self.data.qpos[self._steer_qpos]
+        return float(car_model.bicycle_steering(left, right, self.params))
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        """Surface speed of each wheel (m/s), in car_model.WHEELS order."""
+        return self.data.qvel[self._wheel_dof] * self.params.wheel_radius
+
+
+class MujocoSim(Simulator):
+    """The MuJoCo car on a track: the scene compiled once, obstacles moved at reset."""
+
+    def __init__(self, track, params: VehicleParams | None = None, config: SimConfig | None = None):
+        super().__init__(track, params, config)
+        spec = scene_lib.track_spec(track, num_obstacle_slots=max(self.config.num_obstacles),
+                                    obstacle_size=self.config.obstacle_size)
+        # The whole scene, walls and obstacles, for the range finder (its data follows the obstacles at reset).
+        self.scene_model = spec.compile()
+        self.scene_data = mujoco.MjData(self.scene_model)
+        self.rays = RayCaster(self.scene_model, self.config)
+        # The physics sees only the walls near the car: the car's reach in one control step, at a good margin.
+        reach = math.hypot(self.params.length, self.params.width) / 2 + 2 * self.params.max_speed * self.config.control_dt
+        nearby = NearbyWalls(self.scene_model, self.rays.boxes, reach + _WALL_REACH_MARGIN)
+        spec = spec.copy()  # deleting from a copy is faster
+        for geom in spec.worldbody.geoms:
+            if geom.group == WALL_GROUP:
+                spec.delete(geom)
+        self.car = MujocoCar(spec, self.params, self.config, pose=track.start_pose, walls=nearby)
+        self.laps = LapCounter(track.centerline)
+        self._state: SimState | None = None
+        self.reset()
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled scene."""
+        return self.car.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The scene's state."""
+        return self.car.data
+
+    def reset(self, pose=None, obstacles=None) -> SimState:
+        """Place the car at pose (default the track's start pose) at rest, with obstacles ((K, 3) x, y, yaw of square centres, or None)."""
+        pose = self.track.start_pose if pose is None else pose
+        obstacles = np.zeros((0, 3)) if obstacles is None else obstacles
+        self.car.reset(pose)
+        scene_lib.set_obstacles(self.model, self.data, obstacles)
+        scene_lib.set_obstacles(self.scene_model, self.scene_data, obstacles)
+        mujoco.mj_kinematics(self.scene_model, self.scene_data)
+        self.car.forward()
+        self.laps.reset(self._project(self.car.pose).s, time=0.0)
+        self._state = self._observe()
+        return self._state
+
+    def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
+        """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps!r}")
+        if self.car.step(speed_ref, steering_ref, n_steps) and not self.car.failed:
+            self.laps.update(self._project(self.car.pose).s, self.data.time)
+        self._state = self._observe()
+        return self._state
+
+    @property
+    def state(self) -> SimState:
+        """The state after the last reset or step."""
+        return self._state
+
+    def _project(self, pose):
+        return self.track.centerline.project(pose[:2])
+
+    def _observe(self) -> SimState:
+        """The SimState of the current MuJoCo state."""
+        car = self.car
+        pose = car.pose
+        speed, lateral, yaw_rate = car.velocity
+        projection = self._project(pose)
+        slip = math.atan2(lateral, speed) if math.hypot(speed, lateral) > _MIN_SLIP_SPEED else 0.0
+        return SimState(
+            time=float(self.data.time),
+            pose=pose,
+            speed=speed,
+            lateral_speed=lateral,
+            yaw_rate=yaw_rate,
+            steering=car.steering,
+            slip_angle=slip,
+            ranges=self.rays.scan(self.scene_data, pose),
+            s=float(projection.s),
+            lateral_offset=float(projection.offset),
+            heading_error=float((pose[2] - projection.heading + np.pi) % (2 * np.pi) - np.pi),
+            progress=float(self.laps.progress),
+            laps=int(self.laps.laps),
+            lap_times=tuple(self.laps.lap_times),
+            crashed=car.crashed,
+            physics_failure=car.failed,
+        )
