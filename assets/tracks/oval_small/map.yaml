@@ -1,0 +1,9 @@
+image: map.png
+resolution: 0.05
+origin:
+- -6.75
+- -1.85
+- 0.0
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
