@@ -38,7 +38,8 @@ def test_hard_step_steer_at_top_speed_slides_the_mujoco_car_only(bench):
     grip = PARAMS.max_lateral_accel
     assert row["lateral_accel_kin_ss"] > 3 * grip
     assert abs(row["lateral_accel_mj_ss"]) < 1.5 * grip
-    assert row["peak_slip_mj"] > 2 * row["peak_slip_kin"]
+    # The front tyres saturate and the car ploughs on: it turns far less than its steering asks.
+    assert row["yaw_rate_mj_ss"] < 0.5 * row["yaw_rate_kin_ss"]
     assert row["deviation_max_m"] > 1.0
     assert not row["valid"]
 

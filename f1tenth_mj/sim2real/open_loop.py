@@ -5,7 +5,8 @@ Definitions used throughout:
 - lateral acceleration: the acceleration of the centre of gravity normal to its own path (left positive),
   from the recorded positions, so both simulators are measured by one yardstick;
 - path deviation: the distance between the two centres of gravity at the same distance driven since the
-  manoeuvre's onset (matched by arc length, so a lag of the speed loop alone does not count as a parting);
+  manoeuvre's onset, the MuJoCo path moved rigidly onto the kinematic pose at the onset (matched by arc
+  length, so neither a lag of the speed loop nor the run-up counts as a parting);
 - validity: a step steer is valid for the kinematic model when that deviation stays within one car width
   (`VehicleParams.width`, 0.31 m) over the first `distance` metres (default 10 m) after the step; the
   validity limit is the kinematic steady-state lateral acceleration at which the deviation crosses the
@@ -19,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import chirp
+from scipy.signal import chirp, savgol_filter
 
 from f1tenth_mj.maps import save_map
 from f1tenth_mj.sim import make_simulator
@@ -41,6 +42,11 @@ FIELD_SIZE = 120.0
 
 FIELD_RESOLUTION = 0.2
 """Cell size of the open field's grid (m)."""
+
+QUANTITIES = ("speed", "yaw_rate", "lateral_accel", "slip_angle")
+"""The Trace series every comparison row reports."""
+
+_DIFF_WINDOW = 11
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,9 +166,11 @@ class Trace:
     @property
     def lateral_accel(self) -> np.ndarray:
         """(T,) acceleration normal to the driven path, left positive (m/s^2)."""
-        dt = np.gradient(self.time)
-        velocity = np.gradient(self.xy, axis=0) / dt[:, None]
-        accel = np.gradient(velocity, axis=0) / dt[:, None]
+        # Local cubic fits over 0.1 s differentiate the positions without amplifying contact jitter.
+        dt = float(self.time[1] - self.time[0])
+        window = min(_DIFF_WINDOW, len(self.time) - (1 - len(self.time) % 2))
+        velocity = savgol_filter(self.xy, window, 3, deriv=1, delta=dt, axis=0)
+        accel = savgol_filter(self.xy, window, 3, deriv=2, delta=dt, axis=0)
         speed = np.linalg.norm(velocity, axis=1)
         normal = velocity[:, 0] * accel[:, 1] - velocity[:, 1] * accel[:, 0]
         return np.divide(normal, speed, out=np.zeros_like(speed), where=speed > 1e-6)
@@ -187,14 +195,28 @@ def drive(sim: Simulator, manoeuvre: Manoeuvre, pose) -> Trace:
     )
 
 
+def aligned_path(reference: Trace, other: Trace, start: int) -> np.ndarray:
+    """(T_other, 2) the other path moved rigidly so that its pose at step `start` is the reference's."""
+    angle = reference.yaw[start] - other.yaw[start]
+    c, s = np.cos(angle), np.sin(angle)
+    return (other.xy - other.xy[start]) @ np.array([[c, s], [-s, c]]) + reference.xy[start]
+
+
 def arc_matched_deviation(reference: Trace, other: Trace, start: int = 0) -> np.ndarray:
-    """(T,) distance from each reference point to the other path's point at the same distance driven since `start`."""
+    """(T,) distance from each reference point to the other path's point at the same distance driven since `start`.
+
+    The other path is first aligned to the reference at `start` (`aligned_path`): a run-up that ended a few
+    centimetres apart, as two speed loops do, is not the manoeuvre's parting.
+    """
+    if start >= len(other.time):
+        raise ValueError(f"the other run ended ({other.ended}) at step {len(other.time) - 1}, before step {start}")
+    xy = aligned_path(reference, other, start)
     s_ref = reference.distance - reference.distance[start]
-    s_other = other.distance - other.distance[min(start, len(other.time) - 1)]
+    s_other = other.distance - other.distance[start]
     # np.interp needs increasing abscissae; a car at rest adds repeated distances.
     s_other, keep = np.unique(s_other, return_index=True)
-    x = np.interp(s_ref, s_other, other.xy[keep, 0])
-    y = np.interp(s_ref, s_other, other.xy[keep, 1])
+    x = np.interp(s_ref, s_other, xy[keep, 0])
+    y = np.interp(s_ref, s_other, xy[keep, 1])
     deviation = np.hypot(x - reference.xy[:, 0], y - reference.xy[:, 1])
     # Beyond the other car's last point the comparison is undefined: the run ended or it drove less far.
     deviation[s_ref > s_other[-1] + 1e-9] = np.nan
@@ -212,28 +234,25 @@ class Comparison:
     """(T_reference,) arc-matched path deviation (m), NaN where the other run has no matching point."""
 
     def row(self, distance: float = VALIDITY_DISTANCE, width: float = VehicleParams().width) -> dict:
-        """Steady-state values of both, RMS differences after the onset, and the path deviation over `distance`."""
+        """Per quantity: steady-state and peak values of both, RMS difference after the onset; path deviation."""
         m, ref, oth = self.manoeuvre, self.reference, self.other
         n = min(len(ref.time), len(oth.time))
-        after = slice(m.onset, n)
-        steady = slice(max(m.onset, n - int(round(STEADY_WINDOW / np.diff(ref.time[:2])[0]))), n)
-        rms = lambda key: float(np.sqrt(np.mean((key(ref)[after] - key(oth)[after]) ** 2)))  # noqa: E731
-        mean = lambda key, trace: float(np.mean(key(trace)[steady]))  # noqa: E731
+        steady = max(m.onset, n - int(round(STEADY_WINDOW / (ref.time[1] - ref.time[0]))))
+        row = dict(manoeuvre=m.name, kind=m.kind, speed=m.speed, steering=m.steering)
+        for key in QUANTITIES:
+            a, b = getattr(ref, key)[:n], getattr(oth, key)[:n]
+            row.update({
+                f"{key}_kin_ss": float(np.mean(a[steady:])), f"{key}_mj_ss": float(np.mean(b[steady:])),
+                f"{key}_kin_peak": float(np.max(np.abs(a))), f"{key}_mj_peak": float(np.max(np.abs(b))),
+                f"{key}_rms_diff": float(np.sqrt(np.mean((a[m.onset:] - b[m.onset:]) ** 2))),
+            })
         window = (ref.distance - ref.distance[m.onset]) <= distance
         window[: m.onset] = False
         parting = self.deviation[window]
         parting = float(np.nanmax(parting)) if np.any(np.isfinite(parting)) else float("nan")
-        get = {"yaw_rate": lambda t: t.yaw_rate, "lateral_accel": lambda t: t.lateral_accel,
-               "slip": lambda t: t.slip_angle}
-        return dict(
-            manoeuvre=m.name, kind=m.kind, speed=m.speed, steering=m.steering,
-            **{f"{key}_{side}_ss": mean(fn, trace) for key, fn in get.items()
-               for side, trace in (("kin", ref), ("mj", oth))},
-            **{f"rms_{key}_diff": rms(fn) for key, fn in get.items()},
-            peak_slip_kin=float(np.max(np.abs(ref.slip_angle))), peak_slip_mj=float(np.max(np.abs(oth.slip_angle))),
-            deviation_max_m=parting, deviation_end_m=float(np.hypot(*(ref.xy[n - 1] - oth.xy[n - 1]))),
-            valid=bool(parting <= width), ended_mj=oth.ended, ended_kin=ref.ended,
-        )
+        finite = self.deviation[np.isfinite(self.deviation)]
+        return dict(row, deviation_max_m=parting, deviation_end_m=float(finite[-1]) if len(finite) else float("nan"),
+                    valid=bool(parting <= width), ended_kin=ref.ended, ended_mj=oth.ended)
 
 
 def compare(reference_sim: Simulator, other_sim: Simulator, manoeuvre: Manoeuvre, pose) -> Comparison:
@@ -287,7 +306,7 @@ class Bench:
         return compare(self.reference, self.other, manoeuvre, self.pose)
 
 
-def validity_sweep(bench: Bench, speeds=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0), lateral_accels=(1, 2, 3, 4, 5, 6, 8, 10, 14),
+def validity_sweep(bench: Bench, speeds=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0), lateral_accels=(1, 2, 4, 6, 7, 8, 9, 10, 12, 14),
                    distance: float = VALIDITY_DISTANCE) -> list[dict]:
     """Step steers at each speed sized for each nominal kinematic lateral acceleration (m/s^2); one row each.
 
