@@ -218,7 +218,9 @@ def arc_matched_deviation(reference: Trace, other: Trace, start: int = 0) -> np.
     x = np.interp(s_ref, s_other, xy[keep, 0])
     y = np.interp(s_ref, s_other, xy[keep, 1])
     deviation = np.hypot(x - reference.xy[:, 0], y - reference.xy[:, 1])
-    # Beyond the other car's last point the comparison is undefined: the run ended or it drove less far.
+    # Before the onset the paths are not compared; beyond the other car's last point the comparison is
+    # undefined: the run ended or it drove less far.
+    deviation[:start] = np.nan
     deviation[s_ref > s_other[-1] + 1e-9] = np.nan
     return deviation
 
@@ -231,7 +233,7 @@ class Comparison:
     reference: Trace
     other: Trace
     deviation: np.ndarray
-    """(T_reference,) arc-matched path deviation (m), NaN where the other run has no matching point."""
+    """(T_reference,) arc-matched path deviation (m), NaN before the onset and where the other run has no match."""
 
     def row(self, distance: float = VALIDITY_DISTANCE, width: float = VehicleParams().width) -> dict:
         """Per quantity: steady-state and peak values of both, RMS difference after the onset; path deviation."""
@@ -247,7 +249,6 @@ class Comparison:
                 f"{key}_rms_diff": float(np.sqrt(np.mean((a[m.onset:] - b[m.onset:]) ** 2))),
             })
         window = (ref.distance - ref.distance[m.onset]) <= distance
-        window[: m.onset] = False
         parting = self.deviation[window]
         parting = float(np.nanmax(parting)) if np.any(np.isfinite(parting)) else float("nan")
         finite = self.deviation[np.isfinite(self.deviation)]
