@@ -69,7 +69,7 @@ def rasterise(spec: TrackSpec) -> tuple[np.ndarray, tuple[float, float, float]]:
     check(spec, line)
     half = spec.width / 2
     # The corner on a whole number of cells keeps the origin in the YAML readable.
-    lo = np.floor((line.xy.min(axis=0) - half - spec.border) / spec.resolution) * spec.resolution
+    lo = np.round(np.floor((line.xy.min(axis=0) - half - spec.border) / spec.resolution) * spec.resolution, 9)
     shape = np.ceil((line.xy.max(axis=0) + half + spec.border - lo) / spec.resolution).astype(int)
     x = lo[0] + (np.arange(shape[0]) + 0.5) * spec.resolution
     y = lo[1] + (np.arange(shape[1])[::-1] + 0.5) * spec.resolution  # row 0 is the top

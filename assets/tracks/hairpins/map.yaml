@@ -1,7 +1,7 @@
 image: map.png
 resolution: 0.05
 origin:
-- -3.8000000000000003
+- -3.8
 - -2.25
 - 0.0
 negate: 0

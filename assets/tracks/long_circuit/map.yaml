@@ -1,7 +1,7 @@
 image: map.png
 resolution: 0.05
 origin:
-- -7.050000000000001
+- -7.05
 - -2.15
 - 0.0
 negate: 0
