@@ -6,11 +6,24 @@ same scene by placing the car's free joint at each pose. Frames go to an H.264 M
 
 from __future__ import annotations
 
+import importlib
 import os
+import subprocess
+import sys
 
-# MuJoCo picks its OpenGL back end when first imported: headless EGL (Mesa on CPU machines) unless the
-# user chose another. make_renderer falls back to OSMesa if EGL cannot start.
-os.environ.setdefault("MUJOCO_GL", "egl")
+
+def _egl_starts() -> bool:
+    """Whether a headless EGL context can be made here (asked in a child process: a failed EGL start
+    leaves PyOpenGL bound to EGL, and OSMesa could no longer be used in this one)."""
+    probe = "from mujoco.egl import GLContext; GLContext(16, 16).free()"
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=120).returncode == 0
+
+
+# MuJoCo picks its OpenGL back end from MUJOCO_GL when first imported: headless EGL (Mesa on CPU
+# machines) unless the user chose one, OSMesa where EGL cannot start.
+if "MUJOCO_GL" not in os.environ:
+    os.environ["MUJOCO_GL"] = "egl" if _egl_starts() else "osmesa"
 
 from pathlib import Path  # noqa: E402
 
@@ -36,20 +49,14 @@ _LINE_SEGMENTS = 600
 
 
 def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    """An offscreen renderer; OSMesa if the chosen back end (EGL by default) fails to start."""
-    try:
-        return mujoco.Renderer(model, height=height, width=width)
-    except Exception as error:  # noqa: BLE001  (EGL fails with several exception types)
-        if os.environ["MUJOCO_GL"].lower() != "egl":
-            raise
-        from mujoco import osmesa  # noqa: PLC0415
+    """An offscreen renderer on the MUJOCO_GL back end (egl or osmesa), even if mujoco was imported before it was set."""
+    backend = os.environ["MUJOCO_GL"].lower()
+    if backend in ("egl", "osmesa"):
         from mujoco.rendering.classic import gl_context  # noqa: PLC0415
 
-        gl_context.GLContext = osmesa.GLContext
-        try:
-            return mujoco.Renderer(model, height=height, width=width)
-        except Exception:
-            raise RuntimeError(f"offscreen rendering failed with EGL ({error}) and with OSMesa") from error
+        # mujoco.Renderer makes its context from this attribute, chosen when mujoco was imported.
+        gl_context.GLContext = importlib.import_module(f"mujoco.{backend}").GLContext
+    return mujoco.Renderer(model, height=height, width=width)
 
 
 def camera_id(model: mujoco.MjModel, name: str) -> int:

@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from f1tenth_mj.evaluation import benchmark, plots, tables
 from f1tenth_mj.evaluation.agents import AgentSpec
+from f1tenth_mj.rl.logs import plot_training_curve
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -48,7 +49,8 @@ def write_episodes(path: Path, episodes: list[benchmark.Episode]) -> None:
 
 
 def main(argv=None) -> list[dict] | dict:
-    """Runs the evaluation and writes DIR/episodes.csv, summary.json, figures and (several agents) the comparison."""
+    """Runs the evaluation; writes DIR/episodes.csv, summary.json, trajectory (and training) figures, and for
+    several agents the comparison table and scatter."""
     args = parse_args(argv)
     specs = [AgentSpec.parse(text) for text in args.agents]  # fail on a bad name before any work
     args.out.mkdir(parents=True, exist_ok=True)
@@ -69,6 +71,9 @@ def main(argv=None) -> list[dict] | dict:
         ax = plots.plot_trajectory(evaluator.course.track, trajectory, evaluator.course.mincurve.line,
                                    evaluator.config.obstacle_size, title=f"{tables.row_name(spec.task)}: episode 0")
         plots.save(ax, args.out / f"trajectory_{_file_name(spec.name)}.png")
+        if spec.run_dir is not None and (spec.run_dir / "episodes.csv").is_file():
+            plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(spec.name)}.png",
+                                title=tables.row_name(spec.task))
     write_episodes(args.out / "episodes.csv", episodes)
     if len(summaries) > 1:
         tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))

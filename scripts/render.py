@@ -5,17 +5,13 @@
 
 from __future__ import annotations
 
-import os
+import argparse
+import json
+import time
+from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from f1tenth_mj import render  # noqa: E402
-from f1tenth_mj.evaluation import benchmark  # noqa: E402
+from f1tenth_mj import render  # first: it chooses the OpenGL back end before mujoco is imported
+from f1tenth_mj.evaluation import benchmark
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -12,8 +12,6 @@ import json
 from pathlib import Path
 from typing import Protocol
 
-import numpy as np
-
 from f1tenth_mj.envs import Course
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
@@ -75,19 +73,18 @@ class FollowTheGapAgent:
 class PolicyAgent:
     """The modification planner driven by a trained actor without exploration noise."""
 
-    def __init__(self, planner: ModificationPlanner, actor):
+    def __init__(self, planner: ModificationPlanner, policy):
         self.planner = planner
-        self.actor = actor
+        self.policy = policy
 
     def reset(self) -> None:
         """The actor is a feed-forward network: nothing to forget."""
 
     def act(self, state: SimState) -> tuple[float, float]:
-        """pure pursuit's references with the actor's steering correction."""
+        """Pure pursuit's references with the actor's steering correction."""
         follower_refs = self.planner.follow(state)
-        observation = self.planner.observe(state, follower_refs)
-        vector = np.concatenate([observation[key].ravel() for key in POLICY_KEYS]).astype(np.float32)
-        return self.planner.references(follower_refs, self.actor(vector))
+        action = self.policy(self.planner.observe(state, follower_refs))
+        return self.planner.references(follower_refs, action)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,9 +118,31 @@ class AgentSpec:
             return self.name
         return json.loads((self.run_dir / "config.json").read_text())["env"]["task"]
 
+    def checkpoint_file(self) -> Path:
+        """The run's checkpoint: the one named (step number or file name), else the newest."""
+        from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
+
+        if self.checkpoint is None:
+            steps = checkpoint.checkpoint_steps(self.run_dir)
+            if not steps:
+                raise ValueError(f"training run {self.run_dir} has no checkpoints yet")
+            return checkpoint.checkpoint_path(self.run_dir, steps[-1])
+        if self.checkpoint.isdigit():
+            path = checkpoint.checkpoint_path(self.run_dir, int(self.checkpoint))
+        else:
+            path = self.run_dir / checkpoint.CHECKPOINT_DIR / self.checkpoint
+        if not path.is_file():
+            raise ValueError(f"no checkpoint {self.checkpoint!r} in {self.run_dir}: {path} does not exist")
+        return path
+
     def sim_config(self) -> SimConfig:
-        """The simulator settings the agent expects (a policy reads as many beams as it was trained with)."""
-        return SimConfig()
+        """The simulator settings the agent expects: a policy reads as many beams as it was trained with."""
+        if self.run_dir is None:
+            return SimConfig()
+        from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
+
+        meta = checkpoint.load_checkpoint(self.checkpoint_file())["meta"]
+        return SimConfig(num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
 
 
 def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: SimConfig) -> Agent:
@@ -132,10 +151,10 @@ def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: S
         return PurePursuitAgent(course, params)
     if spec.name == "follow_the_gap":
         return FollowTheGapAgent(config, params)
+    import torch  # noqa: PLC0415
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
+
+    # A 2 x 200 network on one observation: more threads only add overhead (and workers share the cores).
+    torch.set_num_threads(1)
     planner = ModificationPlanner(_pure_pursuit(course, params), params, config)
-    return PolicyAgent(planner, load_policy(spec.run_dir, spec.checkpoint))
-
-
-def load_policy(run_dir, checkpoint=None):
-    """The deterministic actor of a training run, as a function of the flat observation vector to an action."""
-    raise NotImplementedError("training runs are not loadable yet")
+    return PolicyAgent(planner, checkpoint.load_policy(spec.checkpoint_file()))

@@ -51,7 +51,7 @@ class Episode:
     """Final y of the car (m)."""
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Trajectory:
     """The poses and speeds of one episode at the control rate, with its obstacles and outcome."""
 
@@ -61,21 +61,19 @@ class Trajectory:
     """(T,) longitudinal speed (m/s)."""
     obstacles: np.ndarray
     """(K, 3) x, y, yaw of the obstacle centres."""
-    outcome: str = ""
-    """One of OUTCOMES once the episode ended."""
+    outcome: str
+    """One of OUTCOMES."""
 
-    @classmethod
-    def recorder(cls, obstacles) -> tuple["Trajectory", Callable[[Simulator, SimState], None]]:
-        """An empty trajectory and the step callback of run_episode that fills it."""
-        poses, speeds = [], []
-        trajectory = cls(np.zeros((0, 3)), np.zeros(0), np.asarray(obstacles).reshape(-1, 3))
 
-        def record(sim, state):
-            poses.append(np.array(state.pose, dtype=float))
-            speeds.append(state.speed)
-            trajectory.poses, trajectory.speeds = np.array(poses), np.array(speeds)
+class _Recorder:
+    """A run_episode step callback that keeps every pose and speed."""
 
-        return trajectory, record
+    def __init__(self):
+        self.poses, self.speeds = [], []
+
+    def __call__(self, sim: Simulator, state: SimState) -> None:
+        self.poses.append(np.array(state.pose, dtype=float))
+        self.speeds.append(state.speed)
 
 
 def default_time_limit(course: Course) -> float:
@@ -184,9 +182,9 @@ class Evaluator:
 
     def trajectory(self, index: int) -> Trajectory:
         """Episode `index` again, recorded at the control rate."""
-        trajectory, record = Trajectory.recorder(self.obstacles(index))
-        trajectory.outcome = self.episode(index, on_step=record).outcome
-        return trajectory
+        recorder = _Recorder()
+        outcome = self.episode(index, on_step=recorder).outcome
+        return Trajectory(np.array(recorder.poses), np.array(recorder.speeds), self.obstacles(index), outcome)
 
 
 _WORKER: Evaluator | None = None

@@ -1,0 +1,93 @@
+"""Evaluation: every episode accounted for, seeds reproduce, worker counts agree, one table row per agent."""
+
+import json
+import math
+import runpy
+
+import pytest
+from conftest import REPO
+
+from f1tenth_mj.evaluation import benchmark, tables
+from f1tenth_mj.evaluation.agents import AgentSpec
+
+TRACK = "oval_small"
+
+
+def _setup(agent, obstacles=True, seed=3):
+    return benchmark.Setup(agent, TRACK, "kinematic", obstacles, seed)
+
+
+def _same(a, b):
+    """Episodes equal field by field, NaN lap times included (repr round-trips floats exactly)."""
+    return [repr(e) for e in a] == [repr(e) for e in b]
+
+
+@pytest.fixture(scope="module")
+def pure_pursuit_episodes():
+    return benchmark.evaluate(_setup("pure_pursuit"), laps=6, workers=1)
+
+
+def test_every_episode_is_accounted_for(pure_pursuit_episodes):
+    ftg = benchmark.evaluate(_setup("follow_the_gap"), laps=4, workers=1)
+    for episodes, n in ((pure_pursuit_episodes, 6), (ftg, 4)):
+        summary = benchmark.summarize(episodes)
+        assert summary["laps"] == n
+        assert summary["completed"] + summary["crashed"] + summary["timeouts"] + summary["physics_failures"] == n
+        assert [e.episode for e in episodes] == list(range(n))
+        for e in episodes:
+            assert e.outcome in benchmark.OUTCOMES
+            assert math.isnan(e.lap_time) == (e.outcome != "completed")
+            assert e.num_obstacles in (3, 4)
+        json.dumps(summary)  # the summary must be writable as JSON
+
+
+def test_pure_pursuit_laps_an_empty_track():
+    summary = benchmark.summarize(benchmark.evaluate(_setup("pure_pursuit", obstacles=False), laps=1, workers=1))
+    assert summary["completed"] == 1
+    assert 0 < summary["mean_laptime_s"] < benchmark.Evaluator(_setup("pure_pursuit", obstacles=False)).time_limit
+
+
+def test_same_seed_same_results_other_seed_other_obstacles(pure_pursuit_episodes):
+    again = benchmark.evaluate(_setup("pure_pursuit"), laps=6, workers=1)
+    assert _same(again, pure_pursuit_episodes)
+    evaluator = benchmark.Evaluator(_setup("pure_pursuit"))
+    other = benchmark.Evaluator(_setup("pure_pursuit", seed=4))
+    assert not (evaluator.obstacles(0).shape == other.obstacles(0).shape and (evaluator.obstacles(0) == other.obstacles(0)).all())
+
+
+def test_worker_count_does_not_change_results(pure_pursuit_episodes):
+    assert _same(benchmark.evaluate(_setup("pure_pursuit"), laps=6, workers=2), pure_pursuit_episodes)
+
+
+def test_comparison_has_one_row_per_agent(tmp_path, pure_pursuit_episodes):
+    summaries = [
+        benchmark.summarize(pure_pursuit_episodes, task="pure_pursuit"),
+        benchmark.summarize(benchmark.evaluate(_setup("follow_the_gap"), laps=2, workers=1), task="follow_the_gap"),
+    ]
+    rows = tables.write_comparison(summaries, tmp_path, obstacles=True, track="/maps/porto/porto.yaml")
+    assert [r["Vehicle/Reward Name"] for r in rows] == ["Reference Path Follower", "Follow The Gap"]
+    assert rows[1]["Paper % Complete"] == 84.0
+    markdown = (tmp_path / "comparison.md").read_text().splitlines()
+    assert sum(line.startswith("| ") for line in markdown) == 1 + len(summaries)
+    assert len((tmp_path / "comparison.csv").read_text().splitlines()) == 1 + len(summaries)
+    assert "Paper avg. time (s)" not in tables.comparison_rows(summaries, True, paper=False)[0]
+
+
+def test_bad_agent_name_is_refused():
+    with pytest.raises(ValueError, match="no_such_agent"):
+        AgentSpec.parse("no_such_agent")
+
+
+def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys):
+    script = runpy.run_path(str(REPO / "scripts" / "evaluate.py"))
+    out = tmp_path / "b2"
+    argv = ["pure_pursuit", "follow_the_gap", "--track", TRACK, "--simulator", "kinematic", "--obstacles",
+            "--laps", "3", "--workers", "1", "--out", str(out), "--no-progress"]
+    script["main"](argv)
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [s["agent"] for s in printed] == ["pure_pursuit", "follow_the_gap"]
+    assert json.loads((out / "summary.json").read_text()) == printed
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 2 * 3
+    for name in ("comparison.md", "comparison.csv", "comparison.png", "trajectory_pure_pursuit.png",
+                 "trajectory_follow_the_gap.png"):
+        assert (out / name).stat().st_size > 0, name
