@@ -66,8 +66,13 @@ def boundary_polylines(map: MapSpec, tolerance: float = TOLERANCE, region: np.nd
     if tolerance < 0:
         raise ValueError(f"tolerance must be non-negative, got {tolerance!r}")
     free = map.free if region is None else map.free & region
-    # A ring of non-free cells around the image closes every contour: off the grid is not free.
-    free = np.pad(free, 1, constant_values=False).astype(np.float64)
+    rows, cols = np.flatnonzero(free.any(axis=1)), np.flatnonzero(free.any(axis=0))
+    if len(rows) == 0:
+        raise ValueError(f"{map.yaml_path}: no free cells to build walls around")
+    # Contours only where free cells are; a ring of non-free cells around them closes every contour
+    # (off the grid is not free).
+    top, left = rows[0] - 1, cols[0] - 1
+    free = np.pad(free[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1], 1).astype(np.float64)
     # Level 0.5 between cell centres lies on the cell edges. In index space (x = column, y = row),
     # contourpy leaves the higher values (free) on the left; a saddle of two diagonal free cells
     # counts as closed, so walls touching at a corner do not leak.
@@ -83,7 +88,7 @@ def boundary_polylines(map: MapSpec, tolerance: float = TOLERANCE, region: np.nd
             continue
         simplified = line[_douglas_peucker_closed(line, tolerance)]
         # Image rows grow downwards, so the world frame is mirrored: free space ends on the right.
-        polylines.append(map.pixel_to_world(simplified[:, 1] - 1.0, simplified[:, 0] - 1.0))
+        polylines.append(map.pixel_to_world(simplified[:, 1] + top, simplified[:, 0] + left))
     return polylines
 
 
