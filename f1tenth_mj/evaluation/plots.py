@@ -22,9 +22,13 @@ def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size
     """The track in grey, the reference line dashed green, the driven path coloured by speed, obstacles, a crash as x."""
     if len(trajectory.poses) < 2:
         raise ValueError(f"a trajectory needs at least 2 poses to draw, got {len(trajectory.poses)}")
-    if ax is None:
-        _, ax = plt.subplots(figsize=(7, 6))
+    own_figure = ax is None
+    if own_figure:
+        _, ax = plt.subplots()
     plot_track(track, ax)
+    if own_figure:
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        ax.figure.set_size_inches(8.0, 1.5 + 7.0 * (y1 - y0) / (x1 - x0))  # fit the track's aspect
     if reference is not None:
         loop = np.vstack([reference.xy, reference.xy[:1]])
         ax.plot(loop[:, 0], loop[:, 1], "--", color="tab:green", lw=1.2, label="reference")
