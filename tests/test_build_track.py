@@ -1,0 +1,62 @@
+"""scripts/build_track.py end to end: the three files and the JSON summary; clear errors for bad input."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import REPO
+from f1tenth_mj.track import read_centerline_csv
+
+SCRIPT = REPO / "scripts" / "build_track.py"
+
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def build_track():
+    """The script as a module, so the error cases run in this process (fast)."""
+    spec = importlib.util.spec_from_file_location("build_track", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_builds_a_builtin_track(tmp_path):
+    result = _run("oval_small", "--out", str(tmp_path), "--direction", "cw", "--start", "0,0")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert 25.0 < summary["centerline_length_m"] < 35.0
+    assert 1.2 < summary["min_width_m"] <= summary["max_width_m"] < 1.8
+    xy, w_right, w_left = read_centerline_csv(tmp_path / "centerline.csv")
+    length = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1).sum()
+    assert length == pytest.approx(summary["centerline_length_m"], rel=0.01)
+    assert np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]) < 0  # clockwise
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "track.xml"))
+    assert model.geom("wall_0").group[0] == 1 and model.nmocap == 4
+    with Image.open(tmp_path / "track.png") as image:
+        assert min(image.size) > 300
+
+
+@pytest.mark.parametrize("args, message", [
+    (["no_such_track"], "unknown track 'no_such_track'"),
+    (["missing/map.yaml"], "map file not found"),
+    (["oval_small", "--centerline", "missing.csv"], "center-line file not found"),
+    (["oval_small", "--start", "1;2"], "expected X,Y"),
+    (["oval_small", "--direction", "up"], "invalid choice"),
+])
+def test_bad_input_gives_a_clear_error(build_track, monkeypatch, capsys, tmp_path, args, message):
+    monkeypatch.setattr(sys, "argv", ["build_track.py", *args, "--out", str(tmp_path / "out")])
+    with pytest.raises(SystemExit) as exit_info:
+        build_track.main()
+    assert exit_info.value.code != 0
+    assert message in capsys.readouterr().err + str(exit_info.value.code)
+    assert not (tmp_path / "out").exists()
