@@ -1,0 +1,204 @@
+"""The training configuration, grouped by concern, and its command-line flags.
+
+The defaults are the paper's: TD3 with its original hyper-parameters (Fujimoto et al. 2018), two hidden
+layers of 200 ReLU units, mini-batches of 100, 100,000 steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+from pathlib import Path
+from typing import Any
+
+ACTIVATIONS = ("relu", "tanh", "leaky_relu")
+
+
+@dataclasses.dataclass
+class EnvConfig:
+    """Which task the agent trains on."""
+
+    task: str = "cth_mincurve"
+    """Task name, one of tasks.ALL_TASKS."""
+    track: str = "porto"
+    """Built-in track name or path to a map YAML."""
+    simulator: str = "mujoco"
+    """Simulator: mujoco or kinematic."""
+    obstacles: bool = True
+    """Spawn random obstacles each episode, as the paper trains."""
+    seed: int = 0
+    """Seed of torch and of every episode's task randomness."""
+
+
+@dataclasses.dataclass
+class CollectorConfig:
+    """How experience is gathered."""
+
+    steps: int = 100_000
+    """Environment steps of the whole run."""
+    warmup_steps: int = 1_000
+    """Initial steps with uniformly random actions (the TD3 paper: 1000 outside fixed-length tasks)."""
+
+
+@dataclasses.dataclass
+class ReplayBufferConfig:
+    """Where transitions are kept."""
+
+    size: int = 1_000_000
+    """Capacity in transitions (the TD3 paper keeps the whole run)."""
+
+
+@dataclasses.dataclass
+class NetworkConfig:
+    """Shape of the actor and the twin critics."""
+
+    hidden_sizes: tuple[int, ...] = (200, 200)
+    """Units of each hidden layer."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or leaky_relu."""
+
+
+@dataclasses.dataclass
+class OptimConfig:
+    """TD3 losses and optimisers."""
+
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critics."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Soft target update rate."""
+    policy_noise: float = 0.2
+    """Std of the target policy smoothing noise."""
+    noise_clip: float = 0.5
+    """Clip of the target policy smoothing noise."""
+    policy_delay: int = 2
+    """Critic updates per actor and target update."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian noise added to the actor's action while collecting."""
+    batch_size: int = 100
+    """Transitions per mini-batch."""
+
+
+@dataclasses.dataclass
+class LoggingConfig:
+    """What the run writes and shows."""
+
+    checkpoint_every: int = 10_000
+    """Steps between checkpoints (taken at the first episode end after each multiple)."""
+    log_every: int = 1_000
+    """Steps between rows of updates.csv."""
+    curve_window: int = 100
+    """Episodes in the moving average of training_curve.png and of the completion rate."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """Everything a training run needs, saved as config.json in the run folder."""
+
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    collector: CollectorConfig = dataclasses.field(default_factory=CollectorConfig)
+    replay_buffer: ReplayBufferConfig = dataclasses.field(default_factory=ReplayBufferConfig)
+    network: NetworkConfig = dataclasses.field(default_factory=NetworkConfig)
+    optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
+    logging: LoggingConfig = dataclasses.field(default_factory=LoggingConfig)
+
+    def __post_init__(self):
+        positive = {
+            "collector.steps": self.collector.steps,
+            "replay_buffer.size": self.replay_buffer.size,
+            "optim.batch_size": self.optim.batch_size,
+            "optim.policy_delay": self.optim.policy_delay,
+            "logging.checkpoint_every": self.logging.checkpoint_every,
+            "logging.log_every": self.logging.log_every,
+            "logging.curve_window": self.logging.curve_window,
+        }
+        for name, value in positive.items():
+            if value < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        if self.collector.warmup_steps < 0:
+            raise ValueError(f"collector.warmup_steps must be >= 0, got {self.collector.warmup_steps}")
+        if not 0 < self.optim.gamma <= 1:
+            raise ValueError(f"optim.gamma must be in (0, 1], got {self.optim.gamma}")
+        if not 0 < self.optim.tau <= 1:
+            raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
+        if self.network.activation not in ACTIVATIONS:
+            raise ValueError(f"network.activation must be one of {ACTIVATIONS}, got {self.network.activation!r}")
+        if not self.network.hidden_sizes or min(self.network.hidden_sizes) < 1:
+            raise ValueError(f"network.hidden_sizes must be positive, got {self.network.hidden_sizes}")
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict (JSON-ready)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, dict[str, Any]]) -> TrainConfig:
+        """Inverse of to_dict; unknown sections or fields raise ValueError."""
+        sections = {}
+        for section in dataclasses.fields(cls):
+            values = dict(data.get(section.name, {}))
+            known = {f.name for f in dataclasses.fields(section.default_factory)}
+            unknown = set(values) - known
+            if unknown:
+                raise ValueError(f"unknown {section.name} fields {sorted(unknown)}")
+            if "hidden_sizes" in values:
+                values["hidden_sizes"] = tuple(values["hidden_sizes"])
+            sections[section.name] = section.default_factory(**values)
+        unknown = set(data) - set(sections)
+        if unknown:
+            raise ValueError(f"unknown config sections {sorted(unknown)}")
+        return cls(**sections)
+
+    def save(self, path: Path) -> None:
+        """Write the config as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: Path) -> TrainConfig:
+        """Read a config written by save."""
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass, by field name."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, after in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+            docs[node.target.id] = after.value.value
+    return docs
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per config field (--task, --warmup-steps, --obstacles/--no-obstacles, ...), absent unless given."""
+    for section in dataclasses.fields(TrainConfig):
+        group = parser.add_argument_group(section.name)
+        docs = field_docs(section.default_factory)
+        for field in dataclasses.fields(section.default_factory):
+            flag = "--" + field.name.replace("_", "-")
+            default = field.default
+            kwargs = dict(dest=f"{section.name}.{field.name}", default=argparse.SUPPRESS, help=docs[field.name])
+            if isinstance(default, bool):
+                group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
+            elif isinstance(default, tuple):
+                group.add_argument(flag, type=int, nargs="+", **kwargs)
+            else:
+                group.add_argument(flag, type=type(default), **kwargs)
+
+
+def apply_flags(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
+    """The config with every flag given on the command line applied."""
+    data = config.to_dict()
+    for key, value in vars(args).items():
+        if "." in key:
+            section, name = key.split(".")
+            data[section][name] = value
+    return TrainConfig.from_dict(data)
