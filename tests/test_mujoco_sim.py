@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from f1tenth_mj import scene
 from f1tenth_mj.maps import save_map
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.sim.mujoco_sim import MujocoCar, MujocoSim
@@ -160,6 +161,42 @@ def test_drives_the_track_deterministically(sim, stadium):
         assert state.time == pytest.approx(4.0)
         assert state.progress > 9.0 and abs(state.lateral_offset) < 0.3
     np.testing.assert_array_equal(trajectories[0], trajectories[1])
+
+
+def _straight_into_the_wall(step):
+    """Control steps run and poses (straight ahead from the start at 5 m/s) until the car crashes."""
+    poses, steps, crashed = [], 0, False
+    while not crashed and steps < 300:
+        pose, crashed = step()
+        poses.append(pose)
+        steps += 1
+    return steps, np.array(poses)
+
+
+def test_nearby_walls_are_the_whole_track(sim, stadium):
+    """The physics against the few walls near the car is the physics against all of them."""
+    def sim_step():
+        state = sim.step(5.0, 0.0, 1)
+        return state.pose, state.crashed
+
+    def whole_step():
+        whole.step(5.0, 0.0, 1)
+        return whole.pose, whole.crashed
+
+    sim.reset()
+    steps, poses = _straight_into_the_wall(sim_step)
+    whole = MujocoCar(scene.track_spec(stadium), pose=stadium.start_pose)
+    whole.reset(stadium.start_pose)
+    whole.forward()
+    reference_steps, reference = _straight_into_the_wall(whole_step)
+    assert steps == reference_steps < 300
+    np.testing.assert_allclose(poses, reference, atol=1e-9)
+    # The crash is where the footprint (the kinematic model's crash test) first meets a wall.
+    boxes = sim.rays.boxes
+    index = boxes.index(reach=math.hypot(PARAMS.length, PARAMS.width) / 2)
+    half = (PARAMS.length / 2, PARAMS.width / 2)
+    assert boxes.overlaps(index, poses[-1:], half)[0]
+    assert not boxes.overlaps(index, poses[-3:-2], half)[0]
 
 
 def test_obstacle_ahead_is_seen_and_crashed_into(sim, stadium):

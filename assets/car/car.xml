@@ -135,6 +135,11 @@
     <velocity name="rear_drive" class="drive" tendon="rear_axle"/>
   </actuator>
 
+  <sensor>
+    <!-- Contacts of the chassis box: with a wall or an obstacle (or the floor, had the car rolled over). -->
+    <contact name="chassis_contacts" geom1="chassis_collision" data="found"/>
+  </sensor>
+
   <keyframe>
     <key name="home" qpos="0 0 0.074 1 0 0 0 0 0 0 0 0 0" ctrl="0 0 0 0"/>
   </keyframe>

@@ -3,6 +3,7 @@ its attachment to a track scene."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -36,27 +37,27 @@ TYRE_ROLL_FRICTION = 0.0001
 _STEERING_RANGE_MARGIN = 1.1
 
 
-def ackermann_angles(steering, params: VehicleParams):
+def ackermann_angles(steering: float, params: VehicleParams) -> tuple[float, float]:
     """Left and right front-wheel angles (rad) that turn about the centre of the bicycle model's angle."""
-    curvature = np.tan(steering) / params.wheelbase  # of the rear axle's path
+    curvature = math.tan(steering) / params.wheelbase  # of the rear axle's path
     half_track = params.track_width / 2
-    left = np.arctan(params.wheelbase * curvature / (1 - curvature * half_track))
-    right = np.arctan(params.wheelbase * curvature / (1 + curvature * half_track))
+    left = math.atan(params.wheelbase * curvature / (1 - curvature * half_track))
+    right = math.atan(params.wheelbase * curvature / (1 + curvature * half_track))
     return left, right
 
 
-def bicycle_steering(left, right, params: VehicleParams):
+def bicycle_steering(left: float, right: float, params: VehicleParams) -> float:
     """The bicycle-model angle (rad) implied by two front-wheel angles: the mean of their path curvatures."""
     half_track = params.track_width / 2
-    tan_left, tan_right = np.tan(left), np.tan(right)
+    tan_left, tan_right = math.tan(left), math.tan(right)
     curvature_left = tan_left / (params.wheelbase + tan_left * half_track)
     curvature_right = tan_right / (params.wheelbase - tan_right * half_track)
-    return np.arctan(params.wheelbase * (curvature_left + curvature_right) / 2)
+    return math.atan(params.wheelbase * (curvature_left + curvature_right) / 2)
 
 
-def front_axle_speed_ratio(steering):
+def front_axle_speed_ratio(steering: float) -> float:
     """Mean front-wheel speed over rear-axle speed when rolling without slip at the bicycle angle."""
-    return 1.0 / np.cos(steering)
+    return 1.0 / math.cos(steering)
 
 
 def car_spec(params: VehicleParams | None = None) -> mujoco.MjSpec:
@@ -177,7 +178,7 @@ def _apply_inertia(spec: mujoco.MjSpec, params: VehicleParams):
 
 def _apply_actuation(spec: mujoco.MjSpec, params: VehicleParams):
     """Steering ranges from the steering limit; drive gear from the wheel radius, force from the mass."""
-    inner = float(ackermann_angles(params.max_steering, params)[0])
+    inner = ackermann_angles(params.max_steering, params)[0]
     for name in FRONT_WHEELS:
         spec.joint(f"{name}_steer").range = [-_STEERING_RANGE_MARGIN * inner, _STEERING_RANGE_MARGIN * inner]
         spec.actuator(f"{name}_steering").ctrlrange = [-inner, inner]

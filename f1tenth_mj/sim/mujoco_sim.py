@@ -16,7 +16,7 @@ from f1tenth_mj import scene as scene_lib
 from f1tenth_mj.sim import car_model
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
 from f1tenth_mj.sim.laps import LapCounter
-from f1tenth_mj.sim.rays import OBSTACLE_GROUP, WALL_GROUP, Boxes, RayCaster
+from f1tenth_mj.sim.rays import WALL_GROUP, Boxes, RayCaster
 from f1tenth_mj.vehicle import VehicleParams
 
 PREFIX = "car/"
@@ -48,6 +48,9 @@ class NearbyWalls:
 
     def __init__(self, scene: mujoco.MjModel, boxes: Boxes, reach: float, cell_size: float = 0.5):
         self.index = boxes.index(reach, cell_size)
+        self._origin = tuple(float(v) for v in self.index.origin)
+        self._cell_size = float(self.index.cell_size)
+        self._shape = tuple(int(v) for v in self.index.shape)
         # The scene's wall geoms in the order of the grid's rows (matched by centre), then an idle proxy's
         # place for the grid's padding: small and buried.
         walls = np.flatnonzero(scene.geom_group == WALL_GROUP)
@@ -56,6 +59,7 @@ class NearbyWalls:
         self._pos = np.vstack([scene.geom_pos[walls], [0.0, 0.0, scene_lib.PARK_DEPTH]])
         self._quat = np.vstack([scene.geom_quat[walls], [1.0, 0.0, 0.0, 0.0]])
         self._size = np.vstack([scene.geom_size[walls], [0.01, 0.01, 0.01]])
+        self._rbound = np.linalg.norm(self._size, axis=1)
         self._cell = None
 
     @property
@@ -72,13 +76,16 @@ class NearbyWalls:
 
     def bind(self, model: mujoco.MjModel) -> None:
         """Find the proxies in the compiled model."""
-        self._mocap = np.array([model.body(f"wall_proxy_{i}").mocapid[0] for i in range(self.count)], dtype=int)
-        self._geoms = np.array([model.geom(f"wall_proxy_{i}").id for i in range(self.count)], dtype=int)
+        self._mocap = _as_slice([model.body(f"wall_proxy_{i}").mocapid[0] for i in range(self.count)])
+        self._geoms = _as_slice([model.geom(f"wall_proxy_{i}").id for i in range(self.count)])
         self._cell = None
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float, force: bool = False) -> None:
         """Give the proxies the boxes listed for the cell of (x, y), if that is another cell than last time (or force)."""
-        cell = int(self.index.cells(np.array([[x, y]]))[0])
+        # index.cells, in plain floats: numpy costs more than the whole update for one point.
+        ix = min(max(math.floor((x - self._origin[0]) / self._cell_size), 0), self._shape[0] - 1)
+        iy = min(max(math.floor((y - self._origin[1]) / self._cell_size), 0), self._shape[1] - 1)
+        cell = ix * self._shape[1] + iy
         if cell == self._cell and not force:
             return
         self._cell = cell
@@ -88,8 +95,16 @@ class NearbyWalls:
         size = self._size[rows]
         # The collision detector reads a box's size, bounding radius and bounding box from the model.
         model.geom_size[self._geoms] = size
-        model.geom_rbound[self._geoms] = np.linalg.norm(size, axis=1)
+        model.geom_rbound[self._geoms] = self._rbound[rows]
         model.geom_aabb[self._geoms, 3:] = size
+
+
+def _as_slice(ids) -> slice | np.ndarray:
+    """Consecutive indices as a slice (far cheaper to assign through), others as an array."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+        return slice(int(ids[0]), int(ids[0]) + len(ids))
+    return ids
 
 
 class MujocoCar:
@@ -121,9 +136,11 @@ class MujocoCar:
         self._root_qvel = m.jnt_dofadr[m.joint(f"{PREFIX}chassis").id]
         self._steer_qpos = [m.jnt_qposadr[m.joint(f"{PREFIX}{w}_steer").id] for w in car_model.FRONT_WHEELS]
         self._wheel_dof = [m.jnt_dofadr[m.joint(f"{PREFIX}{w}_wheel").id] for w in car_model.WHEELS]
-        self._ctrl = [m.actuator(f"{PREFIX}{name}").id for name in car_model.ACTUATORS]
-        self._car_geom = m.body_rootid[m.geom_bodyid] == self._chassis
-        self._hazard_geom = np.isin(m.geom_group, (WALL_GROUP, OBSTACLE_GROUP)) & ~self._car_geom
+        first = m.actuator(f"{PREFIX}{car_model.ACTUATORS[0]}").id
+        if [m.actuator(f"{PREFIX}{name}").id for name in car_model.ACTUATORS] != list(range(first, first + 4)):
+            raise ValueError("the car's actuators must be consecutive in the scene")
+        self._ctrl = slice(first, first + 4)
+        self._contacts = m.sensor_adr[m.sensor(f"{PREFIX}chassis_contacts").id]
 
         self._speed = 0.0  # speed setpoint of the drive (m/s)
         self._steering = 0.0  # commanded bicycle angle (rad)
@@ -165,11 +182,13 @@ class MujocoCar:
     def forward(self) -> None:
         """Recompute the derived quantities (positions, contacts) of the current state, and check it."""
         mujoco.mj_forward(self.model, self.data)
-        self.crashed = self._touching_hazard()
+        self.crashed = self._touching()
         self.failed = self._diverged()
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> int:
         """Run n_steps control steps; stop after one that crashes or fails. Returns the steps run."""
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps!r}")
         if self.crashed or self.failed:
             return 0
         speed_ref, steering_ref = float(speed_ref), float(steering_ref)
@@ -182,28 +201,28 @@ class MujocoCar:
         m, d, ctrl, root, walls = self.model, self.data, self.data.ctrl, self._root_qpos, self._walls
         for i in range(n_steps):
             if walls is not None:
-                walls.update(m, d, d.qpos[root], d.qpos[root + 1])
+                walls.update(m, d, float(d.qpos[root]), float(d.qpos[root + 1]))
             accel = min(max(p.speed_gain * (speed_ref - self._speed), -p.max_decel), p.max_accel)
             self._speed += accel * dt
             rate = min(max(p.steering_gain * (steering_ref - self._steering), -p.max_steering_rate), p.max_steering_rate)
             self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
             left, right = car_model.ackermann_angles(self._steering, p)
             ctrl[self._ctrl] = left, right, self._speed * car_model.front_axle_speed_ratio(self._steering), self._speed
+            time = d.time
             mujoco.mj_step(m, d, nstep=self._substeps)
-            if d.warning.number.any():
+            # MuJoCo resets a diverging state (time restarts from 0); other warnings are checked below.
+            if d.time < time:
                 self.failed = True
                 return i + 1
-            if self._touching_hazard():
+            if self._touching():
                 self.crashed = True
-                return i + 1
+                break
         self.failed = self._diverged()
-        return n_steps
+        return i + 1
 
-    def _touching_hazard(self) -> bool:
-        """Whether a car geom touches a wall or an obstacle (all its contacts are real: its gap is 0)."""
-        geom = self.data.contact.geom
-        return bool(np.any(self._car_geom[geom[:, 0]] & self._hazard_geom[geom[:, 1]])
-                    or np.any(self._car_geom[geom[:, 1]] & self._hazard_geom[geom[:, 0]]))
+    def _touching(self) -> bool:
+        """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
+        return self.data.sensordata[self._contacts] > 0
 
     def _diverged(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
@@ -229,7 +248,7 @@ class MujocoCar:
     def steering(self) -> float:
         """The bicycle-model angle (rad) implied by the two front-wheel steering joints."""
         left, right = self.data.qpos[self._steer_qpos]
-        return float(car_model.bicycle_steering(left, right, self.params))
+        return car_model.bicycle_steering(left, right, self.params)
 
     @property
     def wheel_speeds(self) -> np.ndarray:
@@ -285,8 +304,6 @@ class MujocoSim(Simulator):
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
         """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
-        if n_steps < 1:
-            raise ValueError(f"n_steps must be >= 1, got {n_steps!r}")
         if self.car.step(speed_ref, steering_ref, n_steps) and not self.car.failed:
             self.laps.update(self._project(self.car.pose).s, self.data.time)
         self._state = self._observe()
