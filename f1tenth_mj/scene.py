@@ -74,7 +74,11 @@ def obstacle_mocap_ids(model: mujoco.MjModel) -> np.ndarray:
 
 def set_obstacles(model: mujoco.MjModel, data: mujoco.MjData, obstacles) -> None:
     """Places obstacles (K, 3) of x, y, yaw in the first K slots and parks the rest; run mj_forward before rays."""
-    obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3) if np.size(obstacles) else np.zeros((0, 3))
+    obstacles = np.asarray(obstacles, dtype=np.float64)
+    if obstacles.size == 0:
+        obstacles = np.zeros((0, 3))
+    if obstacles.ndim != 2 or obstacles.shape[1] != 3:
+        raise ValueError(f"obstacles must be (K, 3) rows of x, y, yaw, got shape {obstacles.shape}")
     ids = obstacle_mocap_ids(model)
     if len(obstacles) > len(ids):
         raise ValueError(f"{len(obstacles)} obstacles given, but the scene has {len(ids)} slots")

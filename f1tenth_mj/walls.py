@@ -42,6 +42,7 @@ class WallBoxes:
     """Height of every box; each stands on z = 0."""
 
     def __len__(self) -> int:
+        """Number of boxes."""
         return len(self.centers)
 
 

@@ -131,6 +131,8 @@ def test_obstacles_move_and_park(built):
     assert _cast(model, data, [[x, y]], [yaw])[0] > 1.5
     with pytest.raises(ValueError, match="5 obstacles"):
         scene.set_obstacles(model, data, np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="shape"):
+        scene.set_obstacles(model, data, np.zeros((3, 2)))
 
 
 def test_bad_arguments_are_named():
