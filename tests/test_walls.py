@@ -143,3 +143,29 @@ def test_bad_arguments_are_named():
         walls.connected_free(grid, [[1e3, 1e3]])
     with pytest.raises(ValueError, match="obstacle_size"):
         scene.track_spec(grid, obstacle_size=-1.0)
+
+
+def test_a_car_sized_box_touches_walls_only_where_the_grid_has_them():
+    track = load_track("hairpins")
+    spec = scene.track_spec(track)
+    probe = spec.worldbody.add_body(name="probe")
+    probe.add_freejoint()
+    probe.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.25, 0.15, 0.05], group=3)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    wall_geoms = {model.geom(i).name for i in range(model.ngeom)} - {"floor", "probe"}
+
+    def touched(x, y, yaw):
+        data.qpos[:7] = [x, y, 0.06, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        mujoco.mj_forward(model, data)
+        pairs = {(model.geom(c.geom1).name, model.geom(c.geom2).name) for c in data.contact[: data.ncon]}
+        return {name for pair in pairs for name in pair} & wall_geoms
+
+    x, y, yaw = track.start_pose
+    assert not touched(x, y, yaw)
+    # Sideways to the left edge: touching once the box's half width passes the free width.
+    w_left = track.w_left[0]
+    left = np.array([-np.sin(yaw), np.cos(yaw)])
+    for reach, expect in ((w_left - 0.15 - 2 * track.map.resolution, False), (w_left - 0.15 + 2 * track.map.resolution, True)):
+        hit = touched(*(np.array([x, y]) + reach * left), yaw)
+        assert bool(hit) == expect and "walls_visual" not in hit
