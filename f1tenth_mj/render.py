@@ -160,42 +160,41 @@ class PoseReplay:
         return self.data
 
 
-def write_video(path, frames, fps: int) -> Path:
-    """Encodes (H, W, 3) uint8 frames as an H.264 MP4."""
-    path = Path(path)
+def video_writer(path, fps: int):
+    """An imageio writer that encodes (H, W, 3) uint8 frames as an H.264 MP4 (close it, or use it in a with)."""
     if fps < 1:
         raise ValueError(f"fps must be >= 1, got {fps!r}")
-    frames = list(frames)
-    if not frames:
-        raise ValueError("no frames to write")
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p",
-                            macro_block_size=2, ffmpeg_log_level="error") as writer:
-        for frame in frames:
-            writer.append_data(frame)
-    return path
+    # veryfast: several times quicker than x264's default preset, at a size that hardly matters here.
+    return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p",
+                              macro_block_size=2, ffmpeg_log_level="error", output_params=["-preset", "veryfast"])
 
 
-def render_episode(evaluator, episode: int = 0, camera: str = "chase", width: int = 640, height: int = 480,
-                   fps: int = 30, rays: bool = False, raceline: bool = False) -> tuple[list[np.ndarray], str]:
-    """The frames of one episode of an evaluation (`benchmark.Evaluator`), and how the episode ended."""
+def render_episode(evaluator, path, episode: int = 0, camera: str = "chase", width: int = 640, height: int = 480,
+                   fps: int = 30, rays: bool = False, raceline: bool = False) -> tuple[int, str]:
+    """Renders one episode of an evaluation (`benchmark.Evaluator`) to an MP4; returns the frame count and outcome."""
     sim, config = evaluator.sim, evaluator.config
     obstacles = evaluator.obstacles(episode)
     replay = None if hasattr(sim, "data") else PoseReplay(evaluator.course.track, evaluator.params, config)
     model = sim.model if replay is None else replay.model
     line = evaluator.course.mincurve.line.xy if raceline else None
     renderer = FrameRenderer(model, camera, width, height, line, config if rays else None)
-    frames = []
+    frames = 0
 
-    def capture(sim_, state):
-        # Frames fall on the first control step at or after each frame time.
-        if state.time + 1e-9 < len(frames) / fps:
-            return
-        data = sim_.data if replay is None else replay.show(state, obstacles)
-        frames.append(renderer.frame(data, state))
+    with video_writer(path, fps) as writer:
 
-    try:
-        outcome = evaluator.episode(episode, on_step=capture).outcome
-    finally:
-        renderer.close()
+        def capture(sim_, state):
+            nonlocal frames
+            # Frames fall on the first control step at or after each frame time.
+            if state.time + 1e-9 < frames / fps:
+                return
+            data = sim_.data if replay is None else replay.show(state, obstacles)
+            writer.append_data(renderer.frame(data, state))
+            frames += 1
+
+        try:
+            outcome = evaluator.episode(episode, on_step=capture).outcome
+        finally:
+            renderer.close()
     return frames, outcome

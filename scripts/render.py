@@ -35,17 +35,16 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> dict:
-    """Renders the episode, writes the video and prints a line of JSON about it."""
+    """Renders the episode to the video and prints a line of JSON about it (frames, wall time)."""
     args = parse_args(argv)
     setup = benchmark.Setup(args.agent, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
     evaluator = benchmark.Evaluator(setup)
     start = time.perf_counter()
-    frames, outcome = render.render_episode(evaluator, args.episode, args.camera, args.width, args.height,
+    frames, outcome = render.render_episode(evaluator, args.out, args.episode, args.camera, args.width, args.height,
                                             args.fps, args.rays, args.raceline)
-    render_s = time.perf_counter() - start
-    render.write_video(args.out, frames, args.fps)
-    result = dict(out=str(args.out), outcome=outcome, frames=len(frames), seconds=len(frames) / args.fps,
-                  render_s=round(render_s, 2), render_fps=round(len(frames) / render_s, 1))
+    wall = time.perf_counter() - start
+    result = dict(out=str(args.out), outcome=outcome, frames=frames, video_s=round(frames / args.fps, 2),
+                  wall_s=round(wall, 2), frames_per_wall_s=round(frames / wall, 1))
     print(json.dumps(result))
     return result
 

@@ -136,11 +136,17 @@ class Setup:
     """Everything a worker needs to rebuild the evaluation: picklable, so it crosses process boundaries."""
 
     agent: str
+    """Agent name: a baseline or RUN_DIR[:CHECKPOINT]."""
     track: str
+    """Built-in track name or map YAML path."""
     simulator: str
+    """One of SIMULATORS."""
     obstacles: bool
+    """Random obstacles per episode (Benchmark 2)."""
     seed: int
+    """Seed of the episodes' obstacles."""
     time_limit: float | None = None
+    """Episode time limit (s); None: default_time_limit."""
 
 
 class Evaluator:
@@ -164,7 +170,7 @@ class Evaluator:
         """The obstacles of an episode."""
         return episode_obstacles(self.course, self.config, self.setup.seed, episode, self.setup.obstacles)
 
-    def episode(self, index: int, on_step=None) -> Episode:
+    def episode(self, index: int, on_step: Callable[[Simulator, SimState], None] | None = None) -> Episode:
         """Runs episode `index`."""
         obstacles = self.obstacles(index)
         outcome, state = run_episode(self.sim, self.agent, obstacles, self.time_limit, on_step)
