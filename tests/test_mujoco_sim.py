@@ -68,6 +68,18 @@ def test_straight_line_speed_tracking():
     assert abs(car.velocity[0]) < 0.02
 
 
+def test_full_throttle_and_braking_neither_bounce_nor_lift_a_wheel():
+    car = _car()
+    rest = car.data.qpos[2]
+    heave = []
+    for k in range(300):
+        car.step(PARAMS.max_speed if k < 150 else 0.0, 0.0, 1)
+        heave.append(car.data.qpos[2] - rest)
+        assert car.data.ncon == 4  # every tyre on the floor, and nothing else touching
+    assert np.max(np.abs(heave)) < 2e-3
+    assert abs(car.velocity[0]) < 0.05
+
+
 @pytest.mark.parametrize("steering", [0.1, 0.25, 0.4])
 def test_low_speed_turning_radius_is_the_kinematic_one(steering):
     car = _car()

@@ -130,7 +130,8 @@
   <actuator>
     <position name="front_left_steering" class="steering" joint="front_left_steer"/>
     <position name="front_right_steering" class="steering" joint="front_right_steer"/>
-    <!-- gear = wheel radius, so the control is the axle's mean wheel surface speed (m/s). -->
+    <!-- gear = wheel radius, so the control is the axle's mean wheel surface speed (m/s). The simulator
+         (f1tenth_mj/sim/mujoco_sim.py) shares the two servos' stiffness and force limits by axle load. -->
     <velocity name="front_drive" class="drive" tendon="front_axle"/>
     <velocity name="rear_drive" class="drive" tendon="rear_axle"/>
   </actuator>

@@ -28,6 +28,14 @@ SETTLE_TIME = 0.3
 # Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
 _WALL_REACH_MARGIN = 0.2
 
+_GRAVITY = 9.81
+
+# Share of an axle's friction limit its motor may use: a margin below the cone, where MuJoCo's contacts slide.
+_TRACTION = 1.0
+
+# The drive's speed setpoint stays within this many control steps of full acceleration of the chassis speed.
+_SETPOINT_BAND = 2.0
+
 # Below this planar speed (m/s) the slip angle reads 0: the direction of a car at rest is meaningless.
 _MIN_SLIP_SPEED = 1e-3
 
@@ -140,6 +148,9 @@ class MujocoCar:
         if [m.actuator(f"{PREFIX}{name}").id for name in car_model.ACTUATORS] != list(range(first, first + 4)):
             raise ValueError("the car's actuators must be consecutive in the scene")
         self._ctrl = slice(first, first + 4)
+        self._drive = (first + 2, first + 3)  # front, rear
+        self._kv = float(m.actuator_gainprm[first + 2, 0] + m.actuator_gainprm[first + 3, 0])
+        self._gain, self._bias, self._force = m.actuator_gainprm, m.actuator_biasprm, m.actuator_forcerange
         self._contacts = m.sensor_adr[m.sensor(f"{PREFIX}chassis_contacts").id]
 
         self._speed = 0.0  # speed setpoint of the drive (m/s)
@@ -199,11 +210,17 @@ class MujocoCar:
         speed_ref = min(max(speed_ref, -p.max_speed), p.max_speed)
         steering_ref = min(max(steering_ref, -p.max_steering), p.max_steering)
         m, d, ctrl, root, walls = self.model, self.data, self.data.ctrl, self._root_qpos, self._walls
+        band = _SETPOINT_BAND * max(p.max_accel, p.max_decel) * dt
         for i in range(n_steps):
             if walls is not None:
                 walls.update(m, d, float(d.qpos[root]), float(d.qpos[root + 1]))
             accel = min(max(p.speed_gain * (speed_ref - self._speed), -p.max_decel), p.max_accel)
-            self._speed += accel * dt
+            # Anti-windup: the setpoint stays within `band` of the chassis speed, so that wheels the friction
+            # cannot follow are not driven ever further from it.
+            speed = self._longitudinal_speed()
+            setpoint = min(max(self._speed + accel * dt, speed - band), speed + band)
+            self._share_drive((setpoint - self._speed) / dt)
+            self._speed = setpoint
             rate = min(max(p.steering_gain * (steering_ref - self._steering), -p.max_steering_rate), p.max_steering_rate)
             self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
             left, right = car_model.ackermann_angles(self._steering, p)
@@ -220,9 +237,31 @@ class MujocoCar:
         self.failed = self._diverged()
         return i + 1
 
+    def _longitudinal_speed(self) -> float:
+        """Speed of the chassis along its heading (m/s), cheaply: the body x axis dotted with the velocity."""
+        xmat, qvel, dof = self.data.xmat[self._chassis], self.data.qvel, self._root_qvel
+        return float(xmat[0] * qvel[dof] + xmat[3] * qvel[dof + 1] + xmat[6] * qvel[dof + 2])
+
+    def _share_drive(self, accel: float) -> None:
+        """Split the drive between the axles by their load under accel, each within what its tyres can take.
+
+        A wheel spinning or locked against MuJoCo's friction cone makes the rigid car hop (sliding contacts
+        feed its pitch), so the axles' motors act as an ideal traction control: the servo stiffness of each
+        axle is its share of the weight (after the load transfer of accel) and its force at most friction
+        times its load. Beyond the friction limit the car still slides sideways, as it should.
+        """
+        p = self.params
+        weight = p.mass * _GRAVITY
+        front = min(max(p.mass * (_GRAVITY * p.lr - accel * p.cg_height) / p.wheelbase, 0.0), weight)
+        for actuator, load in zip(self._drive, (front, weight - front)):
+            kv = self._kv * load / weight
+            self._gain[actuator, 0] = kv
+            self._bias[actuator, 2] = -kv
+            self._force[actuator] = -_TRACTION * p.friction * load, _TRACTION * p.friction * load
+
     def _touching(self) -> bool:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
-        return self.data.sensordata[self._contacts] > 0
+        return bool(self.data.sensordata[self._contacts] > 0)
 
     def _diverged(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
