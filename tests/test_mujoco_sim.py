@@ -90,7 +90,8 @@ def test_low_speed_turning_radius_is_the_kinematic_one(steering):
     assert radius == pytest.approx(kinematic, rel=0.05)
     assert car.steering == pytest.approx(steering, abs=1e-4)
     # The slip angle of the centre of gravity is the kinematic one too.
-    assert math.atan2(lateral, speed) == pytest.approx(math.atan(PARAMS.lr / PARAMS.wheelbase * math.tan(steering)), abs=0.01)
+    kinematic_slip = math.atan(PARAMS.lr / PARAMS.wheelbase * math.tan(steering))
+    assert math.atan2(lateral, speed) == pytest.approx(kinematic_slip, abs=0.01)
 
 
 def test_steering_follows_the_rate_limit():

@@ -138,7 +138,8 @@ def _apply_geometry(spec: mujoco.MjSpec, params: VehicleParams):
     margin = box.margin
     height = CHASSIS_TOP - CHASSIS_BOTTOM
     if min(params.length, params.width, height) <= 2 * margin:
-        raise ValueError(f"the car footprint {params.length} x {params.width} m is too small for the collision margin {margin}")
+        raise ValueError(f"the car footprint {params.length} x {params.width} m is too small "
+                         f"for the collision margin {margin}")
     box.size = [params.length / 2 - margin, params.width / 2 - margin, height / 2 - margin]
     box.pos = [0.0, 0.0, (CHASSIS_BOTTOM + CHASSIS_TOP) / 2 - params.cg_height]
     for name, sign in (("front_bumper", 1.0), ("rear_bumper", -1.0)):

@@ -89,7 +89,7 @@ class NearbyWalls:
         self._cell = None
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float, force: bool = False) -> None:
-        """Give the proxies the boxes listed for the cell of (x, y), if that is another cell than last time (or force)."""
+        """Give the proxies the boxes listed for the cell of (x, y), if it is another cell than last time (or force)."""
         # index.cells, in plain floats: numpy costs more than the whole update for one point.
         ix = min(max(math.floor((x - self._origin[0]) / self._cell_size), 0), self._shape[0] - 1)
         iy = min(max(math.floor((y - self._origin[1]) / self._cell_size), 0), self._shape[1] - 1)
@@ -175,7 +175,7 @@ class MujocoCar:
         return rest
 
     def reset(self, pose) -> None:
-        """The car at rest at pose (x, y, yaw of the centre of gravity); the caller places obstacles, then calls forward()."""
+        """The car at rest at pose (x, y, yaw of the centre of gravity); place obstacles, then call forward()."""
         x, y, yaw = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, yaw)):
             raise ValueError(f"pose must be finite, got {pose!r}")
@@ -221,7 +221,8 @@ class MujocoCar:
             setpoint = min(max(self._speed + accel * dt, speed - band), speed + band)
             self._share_drive((setpoint - self._speed) / dt)
             self._speed = setpoint
-            rate = min(max(p.steering_gain * (steering_ref - self._steering), -p.max_steering_rate), p.max_steering_rate)
+            rate = p.steering_gain * (steering_ref - self._steering)
+            rate = min(max(rate, -p.max_steering_rate), p.max_steering_rate)
             self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
             left, right = car_model.ackermann_angles(self._steering, p)
             ctrl[self._ctrl] = left, right, self._speed * car_model.front_axle_speed_ratio(self._steering), self._speed
@@ -307,7 +308,8 @@ class MujocoSim(Simulator):
         self.scene_data = mujoco.MjData(self.scene_model)
         self.rays = RayCaster(self.scene_model, self.config)
         # The physics sees only the walls near the car: the car's reach in one control step, at a good margin.
-        reach = math.hypot(self.params.length, self.params.width) / 2 + 2 * self.params.max_speed * self.config.control_dt
+        travel = 2 * self.params.max_speed * self.config.control_dt
+        reach = math.hypot(self.params.length, self.params.width) / 2 + travel
         nearby = NearbyWalls(self.scene_model, self.rays.boxes, reach + _WALL_REACH_MARGIN)
         spec = spec.copy()  # deleting from a copy is faster
         for geom in spec.worldbody.geoms:
@@ -329,7 +331,10 @@ class MujocoSim(Simulator):
         return self.car.data
 
     def reset(self, pose=None, obstacles=None) -> SimState:
-        """Place the car at pose (default the track's start pose) at rest, with obstacles ((K, 3) x, y, yaw of square centres, or None)."""
+        """Place the car at pose (default the track's start pose) at rest, with obstacles.
+
+        obstacles: (K, 3) x, y, yaw of square centres, or None.
+        """
         pose = self.track.start_pose if pose is None else pose
         obstacles = np.zeros((0, 3)) if obstacles is None else obstacles
         self.car.reset(pose)
