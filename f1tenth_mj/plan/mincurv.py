@@ -4,9 +4,10 @@ The variables are lateral offsets alpha of evenly spaced center-line stations al
 center line's normals, blurred so that neighbours do not cross in tight hairpins). The line through the
 shifted stations p = c + alpha d is a closed cubic spline, one parameter unit per segment, whose knot second
 derivatives M = S p and first derivatives p' = W p are linear in alpha (S and W are fixed circulant
-matrices). Unlike TUM's opt_min_curv, which freezes p' (and so rewards moving inwards on a circle), the
-curvature cross(p', M) / |p'|^3 is linearised in both, and each step is a damped QP inside a trust region
-that is only taken when it lowers the true sum of squared curvature (a Gauss-Newton method). The line is
+matrices). The objective is the integral of the squared curvature along the line. Unlike TUM's
+opt_min_curv, which freezes p' (and so rewards moving inwards on a circle), the curvature
+cross(p', M) / |p'|^3 is linearised in both, and each step is a damped QP inside a trust region that is
+only taken when it lowers the true objective (a Gauss-Newton method). The line is
 checked against the real track after every step, between stations too, so the margin cannot drift.
 """
 
@@ -42,8 +43,8 @@ _QP_ITERATIONS = 200
 # ADMM iterations per QP: each QP is one step of the outer iteration, which checks its gain.
 _DAMPING = 1e-3
 # Levenberg-Marquardt weight on the squared step (1/m^2 per m^2 of step).
-_EXPONENT = 2.5
 _QP_EPS = 1e-5
+# OSQP's absolute and relative tolerances.
 _TRUNCATION = 1e-7
 # Entries of the circulant spline maps below this fraction of the largest are dropped (they decay
 # geometrically away from the diagonal, so the maps are banded).
@@ -56,9 +57,9 @@ def clearance(track, xy) -> np.ndarray:
     return np.minimum(w_left - projection.offset, w_right + projection.offset)
 
 
-def sum_squared_curvature(line: ClosedLine) -> float:
-    """Sum of squared curvature over the line's vertices (1/m^2), the objective of the QP."""
-    return float(np.sum(line.curvature**2))
+def curvature_integral(line: ClosedLine) -> float:
+    """Integral of the squared curvature along the evenly resampled line (1/m), the objective."""
+    return float(np.sum(line.curvature**2) * line.length / len(line))
 
 
 def _circulant(column: np.ndarray) -> sp.csr_matrix:
@@ -86,21 +87,21 @@ class _SplineMaps:
 
 
 class _Spline:
-    """The spline through stations p: knot derivatives, curvature, and the gradients of the curvature."""
+    """The spline through stations p: knot derivatives, the curvature residuals and their gradients."""
 
     def __init__(self, maps: _SplineMaps, p: np.ndarray):
         self.p = p
         self.m = maps.S @ p
         self.g = maps.W @ p
         norm = np.linalg.norm(self.g, axis=1)
-        self.kappa = np.cross(self.g, self.m) / norm**3
-        # Residual kappa sqrt(|p'|): its squares sum to the integral of kappa^2 along the line.
-        e = _EXPONENT
-        self.residual = np.cross(self.g, self.m) / norm**e
+        cross = self.g[:, 0] * self.m[:, 1] - self.g[:, 1] * self.m[:, 0]
+        # Residuals kappa sqrt(|p'|) = cross(p', M) / |p'|^2.5: their squares sum to the integral of kappa^2
+        # along the line (|p'| is the arc length per parameter step), not over the stations.
+        self.residual = cross / norm**2.5
         self.cost = float(np.sum(self.residual**2))
-        self.dk_dm = np.stack([-self.g[:, 1], self.g[:, 0]], axis=1) / norm[:, None] ** e
-        self.dk_dg = (np.stack([self.m[:, 1], -self.m[:, 0]], axis=1) / norm[:, None] ** e
-                      - e * (self.residual / norm**2)[:, None] * self.g)
+        self.dr_dm = np.stack([-self.g[:, 1], self.g[:, 0]], axis=1) / norm[:, None] ** 2.5
+        self.dr_dg = (np.stack([self.m[:, 1], -self.m[:, 0]], axis=1) / norm[:, None] ** 2.5
+                      - 2.5 * (self.residual / norm**2)[:, None] * self.g)
 
     def samples(self, count: int) -> np.ndarray:
         """Points (N, count, 2) of the spline at fractions (k + 1) / (count + 1) along each segment."""
@@ -152,16 +153,16 @@ def _violation(track, spline: _Spline, half_width: float) -> tuple[np.ndarray, n
 def _qp_step(maps: _SplineMaps, spline: _Spline, d: np.ndarray, lower: np.ndarray, upper: np.ndarray):
     """Offset step (N,) minimising the linearised sum of squared curvature within [lower, upper], and its prediction."""
     n = len(d)
-    # kappa + G step: the chain rule through p = c + alpha d, M = S p and p' = W p.
-    G = sum(sp.diags(spline.dk_dg[:, k]) @ maps.W @ sp.diags(d[:, k])
-            + sp.diags(spline.dk_dm[:, k]) @ maps.S @ sp.diags(d[:, k]) for k in range(2)).tocsc()
+    # residual + G step: the chain rule through p = c + alpha d, M = S p and p' = W p.
+    G = sum(sp.diags(spline.dr_dg[:, k]) @ maps.W @ sp.diags(d[:, k])
+            + sp.diags(spline.dr_dm[:, k]) @ maps.S @ sp.diags(d[:, k]) for k in range(2)).tocsc()
     # The damping (Levenberg-Marquardt) keeps the QP strictly convex where straights leave the curvature
     # flat; it vanishes with the step, so the converged line does not depend on it.
     P = 2 * (G.T @ G) + 2 * _DAMPING * sp.eye(n)
     solver = osqp.OSQP()
     solver.setup(sp.triu(P, format="csc"), 2 * (G.T @ spline.residual), sp.eye(n, format="csc"), lower, upper,
-                 verbose=False, polish=True, eps_abs=_QP_EPS, eps_rel=_QP_EPS, max_iter=_QP_ITERATIONS)
-    result = solver.solve()
+                 verbose=False, eps_abs=_QP_EPS, eps_rel=_QP_EPS, max_iter=_QP_ITERATIONS)
+    result = solver.solve(raise_error=False)
     if result.x is None or not np.all(np.isfinite(result.x)):
         raise RuntimeError(f"the curvature QP failed: {result.info.status}")
     step = np.clip(result.x, lower, upper)

@@ -1,0 +1,98 @@
+"""The minimum-curvature racing line: the ring, real maps (margin, curvature, lap time), TUM's lines, the CSV."""
+
+import numpy as np
+import pytest
+
+from conftest import REAL_MAPS, SHARED_MAPS
+from f1tenth_mj.plan.mincurv import clearance, min_curvature_line, curvature_integral
+from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline, timed
+from f1tenth_mj.plan.speed import SpeedLimits
+from f1tenth_mj.track import Track, load_track, read_centerline_csv
+from f1tenth_mj.vehicle import VehicleParams
+
+VEHICLE_WIDTH = 0.51
+TUM_LIMITS = SpeedLimits(v_max=8.0, a_max=9.81)
+
+
+def _ring(radius=5.0, half_width=1.0) -> Track:
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    return Track.from_centerline(radius * np.c_[np.cos(t), np.sin(t)], half_width, half_width, name="ring")
+
+
+def _database_track(name: str) -> Track:
+    return Track.from_centerline(*read_centerline_csv(SHARED_MAPS / name / f"{name}_centerline.csv"), name=name)
+
+
+@pytest.fixture(scope="module")
+def planned(shared_maps):
+    """Racing line and center-line plan per map, planned once: race-track CSVs, a hairpin map, porto's grid."""
+    tracks = {name: _database_track(name) for name in ("Spielberg", "f1_gbr")}
+    tracks["porto"] = load_track(REAL_MAPS["porto"])
+    return {name: (track, plan_raceline(track, vehicle_width=VEHICLE_WIDTH), centerline_plan(track))
+            for name, track in tracks.items()}
+
+
+def test_ring_line_is_the_outermost_circle():
+    radius, half_width = 5.0, 1.0
+    track = _ring(radius, half_width)
+    limits = SpeedLimits(v_max=7.0, a_max=9.81)
+    raceline = plan_raceline(track, vehicle_width=0.5, limits=limits)
+    r = np.linalg.norm(raceline.line.xy, axis=1)
+    outer = radius + half_width - 0.25
+    assert r.min() > outer - 0.02 and r.max() <= outer + 1e-6
+    expected = 2 * np.pi * r.mean() / min(7.0, np.sqrt(9.81 * r.mean()))
+    assert raceline.lap_time == pytest.approx(expected, rel=0.01)
+
+
+@pytest.mark.parametrize("name", ["Spielberg", "f1_gbr", "porto"])
+def test_racing_line_keeps_the_margin_and_beats_the_center_line(planned, name):
+    track, raceline, center = planned[name]
+    assert clearance(track, raceline.line.xy).min() >= VEHICLE_WIDTH / 2
+    assert curvature_integral(raceline.line) < curvature_integral(center.line)
+    assert raceline.lap_time < center.lap_time
+    # An evenly resampled closed line: its speeds live on it.
+    assert np.ptp(np.diff(raceline.line.s)) < 0.01 and raceline.v.shape == (len(raceline.line),)
+
+
+@pytest.mark.parametrize("name", ["Spielberg", "Monza"])
+def test_lap_time_matches_the_shipped_tum_line(shared_maps, name):
+    track = _database_track(name)
+    ours = timed(min_curvature_line(track, vehicle_width=0.31), TUM_LIMITS)
+    tum = timed(Raceline.read_csv(SHARED_MAPS / name / f"{name}_raceline.csv").line, TUM_LIMITS)
+    assert ours.lap_time == pytest.approx(tum.lap_time, rel=0.01)
+
+
+def test_raceline_csv_round_trip(planned, tmp_path):
+    _, raceline, _ = planned["porto"]
+    path = raceline.write_csv(tmp_path / "raceline.csv")
+    header = path.read_text().splitlines()[0]
+    assert header == "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2"
+    rows = np.loadtxt(path, delimiter=";")
+    # Closed like TUM's files: the first row again at s = length; psi is the heading from +x.
+    assert rows[-1, 0] == pytest.approx(raceline.line.length, abs=1e-6)
+    assert np.allclose(rows[-1, 1:3], rows[0, 1:3])
+    heading = np.arctan2(np.diff(rows[:, 2]), np.diff(rows[:, 1]))
+    assert np.max(np.abs(np.angle(np.exp(1j * (heading - rows[:-1, 3]))))) < 0.05
+    again = Raceline.read_csv(path)
+    assert np.allclose(again.line.xy, raceline.line.xy, atol=1e-3)
+    assert again.lap_time == pytest.approx(raceline.lap_time, rel=1e-3)
+
+
+def test_bad_input_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match="vehicle_width"):
+        min_curvature_line(_ring(), vehicle_width=2.5)
+    with pytest.raises(ValueError, match="vehicle_width"):
+        min_curvature_line(_ring(), vehicle_width=-1.0)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1; 2; 3\n")
+    with pytest.raises(ValueError, match="7 columns"):
+        Raceline.read_csv(bad)
+    with pytest.raises(ValueError, match="not found"):
+        Raceline.read_csv(tmp_path / "missing.csv")
+
+
+def test_default_width_is_the_car_with_margins():
+    track = _ring()
+    raceline = plan_raceline(track, VehicleParams(width=0.3))
+    # The body's half width plus a 0.1 m margin each side stays inside.
+    assert clearance(track, raceline.line.xy).min() >= 0.25
