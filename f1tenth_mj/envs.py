@@ -1,0 +1,225 @@
+"""The machinery every racing task shares: a dm_control Physics over a simulator, and one Task class.
+
+A task differs from another only by its reward signal and the reference line that signal measures against
+(`tasks/` declares them). One environment step is one planner decision: `SimConfig.planner_every` control
+steps of `SimConfig.control_dt` (0.1 s with the defaults, as the paper's code).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections import OrderedDict
+from typing import Callable
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from f1tenth_mj import rewards
+from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline
+from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
+from f1tenth_mj.planners.pure_pursuit import PurePursuit
+from f1tenth_mj.sim import make_simulator
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.obstacles import sample_obstacles
+from f1tenth_mj.track import Track, load_track
+from f1tenth_mj.vehicle import VehicleParams
+
+STATUS_KEYS = ("crashed", "lap_complete", "physics_failure", "lap_time", "progress")
+"""Observation entries that report the episode's outcome; they are not network inputs."""
+
+REFERENCES = ("centerline", "mincurve")
+"""The reference lines a reward signal can measure against."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Course:
+    """A track with its two reference lines: the center line and the minimum-curvature racing line."""
+
+    track: Track
+    centerline: Raceline
+    mincurve: Raceline
+
+
+@functools.lru_cache(maxsize=8)
+def load_course(track: str, params: VehicleParams = VehicleParams()) -> Course:
+    """Loads a track by name or map path and plans its lines, once per process."""
+    loaded = load_track(track)
+    return Course(loaded, centerline_plan(loaded, params), plan_raceline(loaded, params))
+
+
+class RacingPhysics(control.Physics):
+    """dm_control's view of a simulator: one physics step is one control step."""
+
+    def __init__(self, sim: Simulator):
+        self.sim = sim
+        self._references = (0.0, 0.0)
+
+    def set_control(self, control):
+        """Sets the (speed, steering) references held until the next decision."""
+        self._references = control
+
+    def step(self, n_sub_steps=1):
+        self.sim.step(*self._references, n_steps=n_sub_steps)
+
+    def time(self):
+        return self.sim.state.time
+
+    def timestep(self):
+        return self.sim.config.control_dt
+
+    def reset(self):
+        self._references = (0.0, 0.0)
+
+    def after_reset(self):
+        pass
+
+    @property
+    def state(self) -> SimState:
+        """The simulator's state."""
+        return self.sim.state
+
+
+class RacingTask(base.Task):
+    """One lap from the start pose at rest: crash -1, lap complete +1, otherwise the reward signal."""
+
+    def __init__(
+        self,
+        course: Course,
+        reward_fn: Callable[[rewards.RewardStep], float],
+        reference: str,
+        planner: ModificationPlanner,
+        obstacles: bool,
+        time_limit: float,
+        random=None,
+    ):
+        if reference not in REFERENCES:
+            raise ValueError(f"unknown reference line {reference!r}; choose one of {REFERENCES}")
+        super().__init__(random=random)
+        self.course = course
+        self.reward_fn = reward_fn
+        self.reference = getattr(course, reference).line
+        self.planner = planner
+        self.obstacles = obstacles
+        self.time_limit = time_limit
+        self.obstacle_positions = np.zeros((0, 3))
+        self._follower_refs = (0.0, 0.0)
+        self._steering_ref = 0.0
+        self._s_before = 0.0
+
+    def initialize_episode(self, physics: RacingPhysics):
+        config = physics.sim.config
+        if self.obstacles:
+            rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
+            count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
+            self.obstacle_positions = sample_obstacles(self.course.track, rng, count, size=config.obstacle_size)
+        else:
+            self.obstacle_positions = np.zeros((0, 3))
+        state = physics.sim.reset(obstacles=self.obstacle_positions)
+        self._follower_refs = self.planner.follow(state)
+        self._steering_ref = 0.0
+        self._s_before = self._reference_s(state)
+
+    def before_step(self, action, physics: RacingPhysics):
+        self._s_before = self._reference_s(physics.state)
+        speed_ref, self._steering_ref = self.planner.references(self._follower_refs, action)
+        physics.set_control((speed_ref, self._steering_ref))
+
+    def after_step(self, physics: RacingPhysics):
+        if not physics.state.physics_failure:
+            self._follower_refs = self.planner.follow(physics.state)
+
+    def action_spec(self, physics):
+        return specs.BoundedArray((1,), np.float32, -1.0, 1.0, name="steering_correction")
+
+    def observation_spec(self, physics):
+        num_beams = physics.sim.config.num_beams
+        spec = OrderedDict((key, specs.Array((1,), np.float32, name=key)) for key in POLICY_KEYS[:-1])
+        spec["ranges"] = specs.Array((num_beams,), np.float32, name="ranges")
+        spec.update((key, specs.Array((1,), np.float32, name=key)) for key in STATUS_KEYS)
+        return spec
+
+    def get_observation(self, physics: RacingPhysics) -> OrderedDict:
+        state = physics.state
+        observation = self.planner.observe(state, self._follower_refs)
+        lap_complete = self._lap_complete(state)
+        status = dict(
+            crashed=state.crashed,
+            lap_complete=lap_complete,
+            physics_failure=state.physics_failure,
+            lap_time=state.lap_times[-1] if lap_complete else 0.0,
+            progress=state.progress / self.course.track.length,
+        )
+        for key in STATUS_KEYS:
+            observation[key] = np.nan_to_num(np.array([status[key]], dtype=np.float32))
+        return observation
+
+    def get_reward(self, physics: RacingPhysics) -> float:
+        state = physics.state
+        if state.crashed or state.physics_failure:
+            return rewards.CRASH_REWARD
+        if self._lap_complete(state):
+            return rewards.LAP_REWARD
+        return float(self.reward_fn(self._reward_step(state)))
+
+    def get_termination(self, physics: RacingPhysics):
+        state = physics.state
+        if state.crashed or state.physics_failure or self._lap_complete(state):
+            return 0.0
+        if state.time >= self.time_limit - 1e-9:
+            return 1.0  # a truncation: the value of the state still counts
+        return None
+
+    def _lap_complete(self, state: SimState) -> bool:
+        return state.laps >= 1
+
+    def _reference_s(self, state: SimState) -> float:
+        return float(self.reference.project(state.pose[:2]).s)
+
+    def _reward_step(self, state: SimState) -> rewards.RewardStep:
+        projection = self.reference.project(state.pose[:2])
+        w_left, w_right = self.course.track.width_at(state.s)
+        params = self.planner.params
+        return rewards.RewardStep(
+            s_before=self._s_before,
+            s_after=float(projection.s),
+            line_length=self.reference.length,
+            cross_track=float(projection.offset),
+            heading_error=float(np.angle(np.exp(1j * (state.pose[2] - projection.heading)))),
+            speed=state.speed,
+            track_width=float(w_left + w_right),
+            steering_ref=self._steering_ref,
+            max_speed=params.max_speed,
+            max_steering=params.max_steering,
+        )
+
+
+def make_environment(
+    reward_fn: Callable[[rewards.RewardStep], float],
+    reference: str,
+    track: str = "oval_small",
+    simulator: str = "mujoco",
+    obstacles: bool = True,
+    seed=None,
+    time_limit: float | None = None,
+    num_beams: int = 10,
+    params: VehicleParams | None = None,
+    config: SimConfig | None = None,
+    lookahead: float = 1.0,
+) -> control.Environment:
+    """A dm_env environment of one reward signal on one track and simulator."""
+    params = params or VehicleParams()
+    config = config or SimConfig(num_beams=num_beams)
+    course = load_course(str(track), params)
+    sim = make_simulator(simulator, course.track, params, config)
+    follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, max_steering=params.max_steering)
+    planner = ModificationPlanner(follower, params, config)
+    if time_limit is None:
+        time_limit = 3.0 * course.mincurve.lap_time + 5.0
+    if not time_limit > 0:
+        raise ValueError(f"time_limit must be positive, got {time_limit!r}")
+    random = np.random.RandomState(seed) if seed is not None else None
+    task = RacingTask(course, reward_fn, reference, planner, obstacles, time_limit, random=random)
+    return control.Environment(RacingPhysics(sim), task, n_sub_steps=config.planner_every)
