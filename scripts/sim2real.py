@@ -55,7 +55,9 @@ def run_open_loop(out: Path, params: VehicleParams, distance: float) -> dict:
     report.write_table(sweep, out / "validity", f"Step steers: path deviation over {distance:g} m after the step")
     report.plot_validity(sweep, params.width, out / "validity.png")
     limit = open_loop.validity_limit(sweep, params.width)
-    return dict(validity=dict(limit, distance_m=distance), manoeuvres=rows)
+    keys = ("deviation_max_m", "valid", "yaw_rate_rms_diff", "lateral_accel_kin_peak", "lateral_accel_mj_peak")
+    return dict(validity=dict(limit, distance_m=distance),
+                open_loop={row["manoeuvre"]: {key: row[key] for key in keys} for row in rows})
 
 
 def run_closed_loop(out: Path, args, agents: list[str], params: VehicleParams) -> dict:

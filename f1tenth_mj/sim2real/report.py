@@ -17,7 +17,8 @@ from f1tenth_mj.plots import plot_track  # noqa: E402
 from f1tenth_mj.sim2real.closed_loop import Drive  # noqa: E402
 from f1tenth_mj.sim2real.open_loop import Comparison  # noqa: E402
 
-_COLOURS = {"kinematic": "tab:blue", "mujoco": "tab:red"}
+# Apart from plot_track's own colours (blue center line, orange bounds).
+_COLOURS = {"kinematic": "tab:purple", "mujoco": "tab:red"}
 
 
 def _rounded(value, digits: int = 4):
