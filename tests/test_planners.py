@@ -1,0 +1,92 @@
+"""Pure pursuit and Follow-the-Gap: their geometry, and closed loops in the kinematic simulator."""
+
+import numpy as np
+import pytest
+
+from conftest import REAL_MAPS
+from f1tenth_mj.line import ClosedLine
+from f1tenth_mj.plan.raceline import Raceline, plan_raceline
+from f1tenth_mj.planners.follow_the_gap import FollowTheGap
+from f1tenth_mj.planners.pure_pursuit import PurePursuit
+from f1tenth_mj.sim.base import SimConfig, SimState
+from f1tenth_mj.sim.kinematic import KinematicSim
+from f1tenth_mj.track import load_track
+from f1tenth_mj.vehicle import VehicleParams
+
+PARAMS = VehicleParams()
+
+
+def _state(pose=(0.0, 0.0, 0.0), ranges=None) -> SimState:
+    return SimState(time=0.0, pose=np.asarray(pose, float), speed=0.0, lateral_speed=0.0, yaw_rate=0.0,
+                    steering=0.0, slip_angle=0.0, ranges=np.asarray(ranges if ranges is not None else []),
+                    s=0.0, lateral_offset=0.0, heading_error=0.0, progress=0.0, laps=0, lap_times=(),
+                    crashed=False, physics_failure=False)
+
+
+def _circle_raceline(radius=10.0, speed=3.0) -> Raceline:
+    t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
+    line = ClosedLine(radius * np.c_[np.cos(t), np.sin(t)])
+    return Raceline(line, np.full(len(line), speed), np.zeros(len(line)))
+
+
+def test_pure_pursuit_steers_on_the_arc_to_the_look_ahead_point():
+    radius = 10.0
+    follower = PurePursuit(_circle_raceline(radius), PARAMS.wheelbase, lookahead=1.0, speed_scale=0.5)
+    # On the circle, heading along it: the arc through the look-ahead point is the circle itself.
+    speed, steering = follower(_state((radius, 0.0, np.pi / 2)))
+    assert speed == pytest.approx(1.5)
+    assert steering == pytest.approx(np.arctan(PARAMS.wheelbase / radius), rel=0.02)
+    # Outside the circle the car turns in harder; inside, less.
+    assert follower(_state((radius + 0.3, 0.0, np.pi / 2)))[1] > steering
+    assert follower(_state((radius - 0.3, 0.0, np.pi / 2)))[1] < steering
+    # Pointing at the centre, the goal lies square to the right: the command saturates.
+    assert follower(_state((radius, 0.0, np.pi)))[1] == pytest.approx(-follower.max_steering)
+    with pytest.raises(ValueError, match="lookahead"):
+        PurePursuit(_circle_raceline(), PARAMS.wheelbase, lookahead=0.0)
+
+
+def _drive(sim, planner, every: int, laps: int, time_limit: float):
+    state = sim.reset()
+    while state.laps < laps and not state.crashed and state.time < time_limit:
+        state = sim.step(*planner(state), n_steps=every)
+    return state
+
+
+@pytest.mark.parametrize("map_or_name", ["oval_small", REAL_MAPS["porto"]])
+def test_pure_pursuit_drives_clean_laps_near_the_planned_time(map_or_name):
+    track = load_track(map_or_name)
+    raceline = plan_raceline(track, PARAMS)
+    follower = PurePursuit(raceline, PARAMS.wheelbase, lookahead=1.0, max_steering=PARAMS.max_steering)
+    state = _drive(KinematicSim(track, PARAMS), follower, every=1, laps=2, time_limit=3 * raceline.lap_time)
+    assert not state.crashed and state.laps == 2
+    # The second lap starts at speed, as the plan's closed profile does.
+    assert state.lap_times[1] == pytest.approx(raceline.lap_time, rel=0.10)
+
+
+def test_follow_the_gap_steers_into_the_widest_gap():
+    config = SimConfig(num_beams=9, fov=np.pi)
+    planner = FollowTheGap(config, PARAMS)
+    # Walls close on the right, open on the left: steer left.
+    ranges = np.array([0.5, 0.6, 0.8, 1.0, 2.0, 3.5, 4.0, 4.0, 3.0])
+    speed, steering = planner(_state(ranges=ranges))
+    assert steering > 0
+    # The mirror image steers right by the same amount.
+    assert planner(_state(ranges=ranges[::-1]))[1] == pytest.approx(-steering)
+    # Open road ahead: straight on, fast; walls all round: slow.
+    open_road = np.array([1.0, 1.5, 3.0, 4.0, 4.0, 4.0, 3.0, 1.5, 1.0])
+    for aim in ("middle", "deepest"):
+        speed, steering = FollowTheGap(config, PARAMS, aim=aim)(_state(ranges=open_road))
+        assert steering == 0.0 and speed > 5.0
+    assert planner(_state(ranges=np.full(9, 0.5)))[0] < 2.0
+    with pytest.raises(ValueError, match="ranges"):
+        planner(_state(ranges=np.ones(4)))
+    with pytest.raises(ValueError, match="aim"):
+        FollowTheGap(config, PARAMS, aim="widest")
+
+
+def test_follow_the_gap_laps_the_small_track():
+    track = load_track("oval_small")
+    config = SimConfig()
+    state = _drive(KinematicSim(track, PARAMS, config), FollowTheGap(config, PARAMS),
+                   every=config.planner_every, laps=1, time_limit=40.0)
+    assert not state.crashed and state.laps == 1
