@@ -18,7 +18,6 @@ from torchrl.envs import (
     Compose,
     DMControlWrapper,
     DoubleToFloat,
-    InitTracker,
     RewardSum,
     StepCounter,
     TransformedEnv,
@@ -83,7 +82,6 @@ def wrap_environment(dm_env, seed: int, first_episode: int = 0) -> TransformedEn
             CatTensors(in_keys=list(POLICY_KEYS), out_key="observation", sort=False),
             DoubleToFloat(),
             StepCounter(),
-            InitTracker(),
             RewardSum(),
         ),
     )
@@ -96,21 +94,30 @@ def make_environment(cfg: EnvConfig, first_episode: int = 0) -> TransformedEnv:
 
 
 def make_collector(cfg: CollectorConfig, env: TransformedEnv, policy, steps_done: int = 0) -> Collector:
-    """A collector yielding one whole episode at a time, with random actions until the warm-up is over.
+    """A collector of single steps, random actions until the warm-up is over; it runs until stopped.
 
-    It runs until the training loop stops it; stepping one frame at a time means no frame of the next
-    episode is taken before the policy has trained on the last one.
+    One step per batch means no step of the next episode is taken before the policy has trained on the
+    last one (see whole_episodes).
     """
     return Collector(
         env,
         policy,
         frames_per_batch=1,
         total_frames=-1,
-        trajs_per_batch=1,
-        traj_format="cat",
         init_random_frames=max(0, cfg.warmup_steps - steps_done),
         device="cpu",
+        auto_register_policy_transforms=False,
     )
+
+
+def whole_episodes(collector: Collector):
+    """The collector's steps regrouped into whole episodes (cheaper than its trajs_per_batch option)."""
+    steps = []
+    for step in collector:
+        steps.append(step)
+        if step["next", "done"].any():
+            yield torch.cat(steps)
+            steps = []
 
 
 def make_replay_buffer(cfg: ReplayBufferConfig, batch_size: int) -> TensorDictReplayBuffer:

@@ -26,6 +26,7 @@ from f1tenth_mj.rl.factories import (
     make_replay_buffer,
     make_td3_agent,
     transitions_to_store,
+    whole_episodes,
 )
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
 
@@ -149,7 +150,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
         disable=not config.logging.progress_bar,
         dynamic_ncols=True,
     )
-    for episode in collector if counters["steps"] < config.collector.steps else ():
+    for episode in whole_episodes(collector) if counters["steps"] < config.collector.steps else ():
         counters["steps"] += episode.numel()
         episodes_log.append(episode_row(episode, counters["episodes"], counters["steps"]))
         counters["episodes"] += 1
