@@ -1,13 +1,20 @@
-"""Builds a track from a map: center line CSV, MuJoCo scene and a figure; prints a JSON summary last."""
+"""Builds a track from a map: center line CSV, MuJoCo scene, racing line and figures; prints a JSON summary last."""
 
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
+
 from f1tenth_mj import scene
+from f1tenth_mj.plan.mincurv import clearance
+from f1tenth_mj.plan.raceline import SAFETY_MARGIN, centerline_plan, plan_raceline
+from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.plots import plot_track
 from f1tenth_mj.track import load_track
+from f1tenth_mj.vehicle import VehicleParams
 
 
 def parse_point(text: str) -> tuple[float, float]:
@@ -26,12 +33,23 @@ def main() -> None:
     parser.add_argument("--centerline", type=Path, help="center-line CSV (race-track database format) to use instead of extracting")
     parser.add_argument("--direction", choices=("ccw", "cw"), help="driving direction (default: the CSV's, else ccw)")
     parser.add_argument("--start", type=parse_point, help="start point X,Y (m); s = 0 at its projection")
+    params = VehicleParams()
+    parser.add_argument("--v-max", type=float, default=params.max_speed, help="speed limit of the profiles (m/s)")
+    parser.add_argument("--a-max", type=float, default=params.max_lateral_accel,
+                        help="friction circle radius of the profiles (m/s^2)")
+    parser.add_argument("--vehicle-width", type=float, default=params.width + 2 * SAFETY_MARGIN,
+                        help="width (m), safety margins included, that the racing line keeps inside the track")
     args = parser.parse_args()
 
     try:
         track = load_track(args.map, direction=args.direction, start=args.start, centerline_csv=args.centerline)
         spec = scene.track_spec(track)
         spec.compile()  # fail here, not in whoever loads track.xml
+        limits = SpeedLimits.from_params(params, v_max=args.v_max, a_max=args.a_max)
+        started = time.perf_counter()
+        raceline = plan_raceline(track, params, vehicle_width=args.vehicle_width, limits=limits)
+        plan_seconds = time.perf_counter() - started
+        center = centerline_plan(track, params, limits=limits)
     except ValueError as error:
         sys.exit(f"build_track: {error}")
 
@@ -40,9 +58,18 @@ def main() -> None:
         "centerline": track.write_centerline_csv(args.out / "centerline.csv"),
         "scene": args.out / "track.xml",
         "figure": args.out / "track.png",
+        "raceline": raceline.write_csv(args.out / "raceline.csv"),
+        "raceline_figure": args.out / "raceline.png",
     }
     outputs["scene"].write_text(scene.scene_xml(spec))
     plot_track(track).figure.savefig(outputs["figure"], dpi=150)
+    ax = plot_track(track)
+    loop = np.vstack([raceline.line.xy, raceline.line.xy[:1]])
+    ax.plot(loop[:, 0], loop[:, 1], "-", color="tab:green", lw=1.0, label="racing line")
+    points = ax.scatter(*raceline.line.xy.T, c=raceline.v, s=2, cmap="viridis", zorder=3)
+    ax.figure.colorbar(points, ax=ax, label="planned speed (m/s)")
+    ax.legend(loc="best", fontsize="small")
+    ax.figure.savefig(outputs["raceline_figure"], dpi=150)
 
     width = track.w_left + track.w_right
     summary = {
@@ -51,6 +78,12 @@ def main() -> None:
         "min_width_m": round(float(width.min()), 3),
         "max_width_m": round(float(width.max()), 3),
         "start_pose": [round(v, 3) for v in track.start_pose],
+        "raceline_length_m": round(raceline.line.length, 3),
+        "raceline_laptime_s": round(raceline.lap_time, 3),
+        "centerline_laptime_s": round(center.lap_time, 3),
+        "max_abs_curvature": round(float(np.abs(raceline.line.curvature).max()), 4),
+        "min_clearance_m": round(float(clearance(track, raceline.line.xy).min()), 3),
+        "plan_seconds": round(plan_seconds, 3),
         "outputs": {key: str(path) for key, path in outputs.items()},
     }
     print(json.dumps(summary))

@@ -46,7 +46,25 @@ def test_builds_a_builtin_track(tmp_path):
         assert min(image.size) > 300
 
 
+def test_writes_the_racing_line_and_its_summary(tmp_path):
+    result = _run("oval_small", "--out", str(tmp_path), "--v-max", "6", "--a-max", "9", "--vehicle-width", "0.5")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    rows = np.loadtxt(tmp_path / "raceline.csv", delimiter=";")
+    assert (tmp_path / "raceline.csv").read_text().startswith("# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2")
+    assert rows[:, 5].max() <= 6.0 + 1e-6
+    assert rows[-1, 0] == pytest.approx(summary["raceline_length_m"], abs=1e-3)
+    assert summary["min_clearance_m"] >= 0.25
+    assert 0 < summary["raceline_laptime_s"] < summary["centerline_laptime_s"]
+    assert summary["max_abs_curvature"] == pytest.approx(np.abs(rows[:, 4]).max(), abs=1e-3)
+    assert 0 < summary["plan_seconds"] < 60
+    with Image.open(tmp_path / "raceline.png") as image:
+        assert min(image.size) > 300
+
+
 @pytest.mark.parametrize("args, message", [
+    (["oval_small", "--vehicle-width", "3"], "vehicle_width=3.0 does not fit"),
+    (["oval_small", "--v-max", "-1"], "v_max must be positive"),
     (["no_such_track"], "unknown track 'no_such_track'"),
     (["missing/map.yaml"], "map file not found"),
     (["oval_small", "--centerline", "missing.csv"], "center-line file not found"),
