@@ -219,8 +219,10 @@ def evaluate(setup: Setup, laps: int, workers: int = 2, progress: Callable[[int]
             if progress:
                 progress(1)
         return episodes
-    # spawn, not fork: forking a process that holds torch's threads or a GL context can hang.
-    context = multiprocessing.get_context("spawn")
+    # Workers fork from a clean server process that imported this module once: as safe as spawn (no
+    # inherited torch threads or GL contexts) without paying the imports again in every worker.
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
     with concurrent.futures.ProcessPoolExecutor(workers, context, _init_worker, (setup,)) as pool:
         episodes = []
         for episode in pool.map(_worker_episode, range(laps), chunksize=max(1, min(32, laps // (4 * workers)))):
@@ -236,7 +238,7 @@ def summarize(episodes: list[Episode], **extra) -> dict:
         raise ValueError("no episodes to summarise")
     counts = {outcome: sum(e.outcome == outcome for e in episodes) for outcome in OUTCOMES}
     times = np.array([e.lap_time for e in episodes if e.outcome == "completed"])
-    stat = (lambda f: float(f(times))) if len(times) else (lambda f: None)
+    stat = (lambda f: round(float(f(times)), 4)) if len(times) else (lambda f: None)
     return dict(
         agent=episodes[0].agent,
         **extra,
@@ -249,5 +251,5 @@ def summarize(episodes: list[Episode], **extra) -> dict:
         mean_laptime_s=stat(np.mean),
         std_laptime_s=stat(np.std),
         min_laptime_s=stat(np.min),
-        mean_progress=float(np.mean([e.progress for e in episodes])),
+        mean_progress=round(float(np.mean([e.progress for e in episodes])), 4),
     )
