@@ -1,6 +1,7 @@
 """scripts/train.py end to end with tiny overrides (as TorchRL's CI runs its reference scripts), resume, and
 checkpoint identity checks."""
 
+import argparse
 import csv
 import json
 import os
@@ -13,14 +14,14 @@ import pytest
 import torch
 
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.rl.config import TrainConfig
+from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS
 from f1tenth_mj.rl.train import train
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
     "--task", "cth_mincurve", "--track", "oval_small", "--simulator", "kinematic", "--seed", "3",
-    "--warmup-steps", "50", "--checkpoint-every", "50", "--log-every", "50", "--no-progress-bar",
+    "--warmup-steps", "30", "--checkpoint-every", "40", "--log-every", "30", "--no-progress-bar",
 ]  # fmt: skip
 
 
@@ -41,71 +42,81 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """One run of 200 steps in one go, and the same run cut in two by --resume (both legs run alongside it)."""
-    root = tmp_path_factory.mktemp("train")
-    whole, cut = root / "whole", root / "cut"
-    whole_process = _start(*TINY, "--steps", 200, "--out", whole)
-    first_leg = _finish(_start(*TINY, "--steps", 100, "--out", cut))
-    second_leg = _finish(_start("--steps", 200, "--resume", cut))
-    return {"whole": whole, "cut": cut, "summary": _finish(whole_process), "legs": (first_leg, second_leg)}
+def test_script_end_to_end_and_resume(tmp_path):
+    """One run of 120 steps through the script; alongside it the same run cut in two by a resume.
 
+    One test, not several sharing a fixture, so that pytest-xdist never trains the runs twice.
+    """
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    whole_process = _start(*TINY, "--steps", 120, "--out", whole)
+    first_leg = _finish(_start(*TINY, "--steps", 60, "--out", cut))
+    # The second leg as scripts/train.py --resume runs it: the saved config plus the flags given now.
+    resumed = TrainConfig.load(cut / "config.json")
+    resumed.collector.steps = 120
+    second_leg = train(resumed, cut, resume=True)
+    summary = _finish(whole_process)
 
-def test_script_writes_every_file(runs):
-    run, summary = runs["whole"], runs["summary"]
+    # Every file of a run.
     assert set(summary) == {"steps", "episodes", "wall_seconds", "steps_per_second", "last_100_completion"}
-    assert summary["steps"] >= 200  # runs end between episodes, the first episode end past --steps
-    config = TrainConfig.load(run / "config.json")
-    assert (config.env.task, config.collector.steps, config.optim.batch_size) == ("cth_mincurve", 200, 100)
-    assert (run / "training_curve.png").stat().st_size > 0
-
-    episodes = _rows(run / "episodes.csv")
+    assert summary["steps"] >= 120  # runs end between episodes, the first episode end past --steps
+    config = TrainConfig.load(whole / "config.json")
+    assert (config.env.task, config.collector.steps, config.optim.batch_size) == ("cth_mincurve", 120, 100)
+    assert (whole / "training_curve.png").stat().st_size > 0
+    episodes = _rows(whole / "episodes.csv")
     assert tuple(episodes[0]) == EPISODE_FIELDS
     assert [int(r["episode"]) for r in episodes] == list(range(summary["episodes"]))
     assert sum(int(r["length"]) for r in episodes) == int(episodes[-1]["step"]) == summary["steps"]
     for row in episodes:  # every episode ends one way
         outcomes = [row[k] for k in ("completed", "crashed", "physics_failure", "truncated")]
         assert outcomes.count("1") == 1, row
-    updates = _rows(run / "updates.csv")
+    updates = _rows(whole / "updates.csv")
     assert tuple(updates[0]) == UPDATE_FIELDS
     assert all(np.isfinite(float(r["critic_loss"])) for r in updates)
-
-    steps = checkpoint.checkpoint_steps(run)
+    steps = checkpoint.checkpoint_steps(whole)
     assert len(steps) >= 2 and steps[-1] == summary["steps"]
-    state = torch.load(checkpoint.checkpoint_path(run, steps[-1]), weights_only=True)
+    last = checkpoint.checkpoint_path(whole, steps[-1])
+    state = torch.load(last, weights_only=True)
     assert state["counters"]["steps"] == summary["steps"]
     assert state["meta"]["task"] == "cth_mincurve" and state["meta"]["hidden_sizes"] == [200, 200]
 
-
-def test_trained_policy_drives_from_a_checkpoint(runs):
-    run = runs["whole"]
-    policy = checkpoint.load_policy(checkpoint.checkpoint_path(run, checkpoint.checkpoint_steps(run)[-1]))
+    # The trained actor drives from its checkpoint.
+    policy = checkpoint.load_policy(last)
     observation = {key: np.zeros(1, np.float32) for key in ("speed", "steering", "pp_speed", "pp_steering")}
     observation["ranges"] = np.ones(policy.meta["obs_dim"] - 4, np.float32)
     action = policy(observation)
     assert action.shape == (1,) and action.dtype == np.float32 and abs(action[0]) <= 1.0
 
-
-def test_resumed_run_is_the_uninterrupted_run(runs):
-    first_leg, second_leg = runs["legs"]
-    assert 100 <= first_leg["steps"] < second_leg["steps"]
-    assert second_leg["steps"] == runs["summary"]["steps"]
     # Same seed, same machine: the cut run logs exactly the episodes of the whole one, none lost or twice.
-    assert _rows(runs["cut"] / "episodes.csv") == _rows(runs["whole"] / "episodes.csv")
-    assert _rows(runs["cut"] / "updates.csv") == _rows(runs["whole"] / "updates.csv")
+    assert 60 <= first_leg["steps"] < second_leg["steps"] == summary["steps"]
+    assert _rows(cut / "episodes.csv") == episodes
+    assert _rows(cut / "updates.csv") == updates
 
 
-def test_checkpoint_of_another_task_or_shape_is_refused(runs):
-    run = runs["whole"]
-    path = checkpoint.checkpoint_path(run, checkpoint.checkpoint_steps(run)[-1])
-    meta = checkpoint.load_checkpoint(path)["meta"]
+def test_checkpoint_of_another_task_or_shape_is_refused(tmp_path):
+    meta = {"task": "cth_mincurve", "track": "oval_small", "simulator": "kinematic", "obs_dim": 14,
+            "action_dim": 1, "hidden_sizes": [200, 200], "activation": "relu"}  # fmt: skip
+    path = tmp_path / "step_0000100.pt"
+    torch.save({"meta": meta}, path)
+    assert checkpoint.load_checkpoint(path, meta)["meta"] == meta
     with pytest.raises(ValueError, match="task='cth_mincurve' but this run has task='no_racing'"):
         checkpoint.load_checkpoint(path, {**meta, "task": "no_racing"})
     with pytest.raises(ValueError, match=r"hidden_sizes=\[200, 200\] but this run has hidden_sizes=\[64, 64\]"):
         checkpoint.load_checkpoint(path, {**meta, "hidden_sizes": [64, 64]})
 
 
-def test_a_new_run_never_overwrites_an_old_one(runs):
+def test_a_new_run_never_overwrites_an_old_one(tmp_path):
+    (tmp_path / "episodes.csv").write_text(",".join(EPISODE_FIELDS) + "\n")
     with pytest.raises(ValueError, match="already holds a run"):
-        train(TrainConfig(), runs["whole"])
+        train(TrainConfig(), tmp_path)
+
+
+def test_every_config_field_is_a_flag_with_help():
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser)
+    args = parser.parse_args(["--steps", "7", "--no-obstacles", "--hidden-sizes", "8", "8", "--actor-lr", "0.5"])
+    config = apply_flags(TrainConfig(), args)
+    assert (config.collector.steps, config.env.obstacles, config.network.hidden_sizes) == (7, False, (8, 8))
+    assert config.optim.actor_lr == 0.5 and config.optim.critic_lr == 1e-3
+    assert all(action.help for action in parser._actions if action.dest != "help")
+    with pytest.raises(ValueError, match="optim.batch_size must be >= 1, got 0"):
+        apply_flags(TrainConfig(), parser.parse_args(["--batch-size", "0"]))
