@@ -5,7 +5,8 @@
 Writes to DIR: open_loop.{md,csv} and one manoeuvre_*.png per manoeuvre (both simulators overlaid),
 validity.{md,csv,png} (step steers against lateral acceleration), closed_loop.{md,csv} and paths_*.png
 (pure pursuit and each agent on the track, same seeds, in both simulators), transfer.{md,csv} and
-transfer_agents.{md,csv} (agents given), and summary.json, which is printed last.
+transfer_agents.{md,csv} (agents given), and summary.json, which is printed last. Episodes differ only by
+their seeded obstacles: without --obstacles every episode of an agent drives the same lap.
 """
 
 from __future__ import annotations

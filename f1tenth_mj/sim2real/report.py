@@ -15,7 +15,7 @@ from f1tenth_mj.evaluation.plots import save  # noqa: E402
 from f1tenth_mj.evaluation.tables import to_markdown  # noqa: E402
 from f1tenth_mj.plots import plot_track  # noqa: E402
 from f1tenth_mj.sim2real.closed_loop import Drive  # noqa: E402
-from f1tenth_mj.sim2real.open_loop import Comparison  # noqa: E402
+from f1tenth_mj.sim2real.open_loop import QUANTITIES, Comparison  # noqa: E402
 
 # Apart from plot_track's own colours (blue center line, orange bounds).
 _COLOURS = {"kinematic": "tab:purple", "mujoco": "tab:red"}
@@ -43,18 +43,17 @@ def write_table(rows: list[dict], stem, title: str = "") -> list[Path]:
 
 
 def plot_manoeuvre(comparison: Comparison, path, names=("kinematic", "mujoco")) -> Path:
-    """Yaw rate, lateral acceleration, slip angle and path deviation against time, both simulators overlaid."""
-    fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
+    """Speed, yaw rate, lateral acceleration, slip angle and path deviation against time, both simulators overlaid."""
+    fig, axes = plt.subplots(5, 1, figsize=(7, 10.5), sharex=True)
     onset = comparison.reference.time[comparison.manoeuvre.onset]
-    panels = (("yaw rate (rad/s)", lambda t: t.yaw_rate), ("lateral accel. (m/s$^2$)", lambda t: t.lateral_accel),
-              ("slip angle (rad)", lambda t: t.slip_angle))
-    for ax, (label, value) in zip(axes, panels):
+    labels = ("speed (m/s)", "yaw rate (rad/s)", "lateral accel. (m/s$^2$)", "slip angle (rad)")
+    for ax, key, label in zip(axes, QUANTITIES, labels):
         for name, trace in zip(names, (comparison.reference, comparison.other)):
-            ax.plot(trace.time, value(trace), color=_COLOURS.get(name), lw=1.2, label=name)
+            ax.plot(trace.time, getattr(trace, key), color=_COLOURS.get(name), lw=1.2, label=name)
         ax.set_ylabel(label)
-    axes[3].plot(comparison.reference.time, comparison.deviation, color="black", lw=1.2)
-    axes[3].set_ylabel("path deviation (m)")
-    axes[3].set_xlabel("time (s)")
+    axes[-1].plot(comparison.reference.time, comparison.deviation, color="black", lw=1.2)
+    axes[-1].set_ylabel("path deviation (m)")
+    axes[-1].set_xlabel("time (s)")
     for ax in axes:
         ax.axvline(onset, color="grey", ls=":", lw=1.0)
         ax.grid(alpha=0.3)
