@@ -92,7 +92,8 @@ def main(argv=None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     params = VehicleParams()
     summary = dict(track=str(args.track), laps=args.laps, seed=args.seed, obstacles=args.obstacles,
-                   **run_open_loop(args.out, params, args.distance), **run_closed_loop(args.out, args, args.agents, params))
+                   **run_open_loop(args.out, params, args.distance),
+                   **run_closed_loop(args.out, args, args.agents, params))
     summary = _finite(summary)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary))

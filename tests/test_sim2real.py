@@ -45,7 +45,8 @@ def test_hard_step_steer_at_top_speed_slides_the_mujoco_car_only(bench):
 
 
 def test_validity_limit_interpolates_the_crossing_per_speed():
-    rows = [dict(speed=3.0, lateral_accel_kin_ss=a, deviation_max_m=d) for a, d in ((1.0, 0.01), (3.0, 0.11), (5.0, 0.51))]
+    rows = [dict(speed=3.0, lateral_accel_kin_ss=a, deviation_max_m=d)
+            for a, d in ((1.0, 0.01), (3.0, 0.11), (5.0, 0.51))]
     rows += [dict(speed=7.0, lateral_accel_kin_ss=a, deviation_max_m=d) for a, d in ((2.0, 0.2), (4.0, math.nan))]
     rows += [dict(speed=1.0, lateral_accel_kin_ss=2.0, deviation_max_m=0.1)]
     limit = open_loop.validity_limit(rows, width=0.31)

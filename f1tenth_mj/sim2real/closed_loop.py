@@ -70,7 +70,8 @@ def drive_in_both(agents, track: str, laps: int, seed: int = 0, obstacles: bool 
         raise ValueError(f"laps must be >= 1, got {laps!r}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
-    jobs = [(Setup(agent, str(track), sim, obstacles, seed, time_limit), laps) for agent in agents for sim in SIMULATORS]
+    jobs = [(Setup(agent, str(track), sim, obstacles, seed, time_limit), laps)
+            for agent in agents for sim in SIMULATORS]
     if workers == 1 or len(jobs) == 1:
         results = [_drive_job(job) for job in jobs]
     else:

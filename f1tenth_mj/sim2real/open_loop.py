@@ -307,8 +307,8 @@ class Bench:
         return compare(self.reference, self.other, manoeuvre, self.pose)
 
 
-def validity_sweep(bench: Bench, speeds=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0), lateral_accels=(1, 2, 4, 6, 7, 8, 9, 10, 12, 14),
-                   distance: float = VALIDITY_DISTANCE) -> list[dict]:
+def validity_sweep(bench: Bench, speeds=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
+                   lateral_accels=(1, 2, 4, 6, 7, 8, 9, 10, 12, 14), distance: float = VALIDITY_DISTANCE) -> list[dict]:
     """Step steers at each speed sized for each nominal kinematic lateral acceleration (m/s^2); one row each.
 
     The steering for a nominal acceleration a at speed v is atan(a L / v^2) (the kinematic model's
@@ -342,11 +342,10 @@ def validity_limit(rows: list[dict], width: float = VehicleParams().width) -> di
         limit = None
         for i, d in enumerate(deviation):
             if d > width:
-                if i == 0:
+                if i == 0:  # the first case already parted: the limit lies at or below it
                     limit = accel[0]
-                else:
-                    d0 = min(deviation[i - 1], width)
-                    fraction = (width - d0) / (min(d, 1e9) - d0)
+                else:  # an infinite d (an ended run) puts the crossing at the last valid case
+                    fraction = (width - deviation[i - 1]) / (d - deviation[i - 1])
                     limit = accel[i - 1] + fraction * (accel[i] - accel[i - 1])
                 break
         per_speed[f"{speed:g}"] = None if limit is None else float(limit)
