@@ -37,8 +37,8 @@ STEADY_WINDOW = 1.0
 RUN_UP = 2.0
 """Straight driving at the manoeuvre's speed before its onset (s): the speed loop settles in about 1 s."""
 
-FIELD_SIZE = 120.0
-"""Side of the open field (m): room for every manoeuvre, walls never reached."""
+FIELD_SIZE = 80.0
+"""Side of the open field (m): room for every manoeuvre (the longest drives 60 m), walls never reached."""
 
 FIELD_RESOLUTION = 0.2
 """Cell size of the open field's grid (m)."""
@@ -281,9 +281,13 @@ def open_field(size: float = FIELD_SIZE, resolution: float = FIELD_RESOLUTION) -
 
 
 def field_start(track: Track) -> tuple[float, float, float]:
-    """The manoeuvres' start pose: 15 m in from the field's left edge, facing +x along its middle."""
-    x0, _, _ = track.map.origin
-    return (x0 + 15.0, 0.0, 0.0)
+    """The manoeuvres' start pose, facing +x: 10 m in from the field's left edge and 20 m up from its bottom.
+
+    Left of the start lies the most room: the sine sweeps drift up to 40 m to the left, the step steers
+    circle within 10 m either side.
+    """
+    x0, y0, _ = track.map.origin
+    return (x0 + 10.0, y0 + 20.0, 0.0)
 
 
 @dataclasses.dataclass
