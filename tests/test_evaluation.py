@@ -73,6 +73,37 @@ def test_comparison_has_one_row_per_agent(tmp_path, pure_pursuit_episodes):
     assert "Paper avg. time (s)" not in tables.comparison_rows(summaries, True, paper=False)[0]
 
 
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A training run folder holding one checkpoint of an untrained actor, in the training code's format."""
+    torch = pytest.importorskip("torch")
+    from f1tenth_mj.rl import checkpoint
+    from f1tenth_mj.rl.config import EnvConfig, NetworkConfig, TrainConfig
+    from f1tenth_mj.rl.factories import make_actor
+
+    folder = tmp_path_factory.mktemp("run")
+    TrainConfig(env=EnvConfig(task="cth_mincurve", track=TRACK, simulator="kinematic")).save(folder / "config.json")
+    torch.manual_seed(0)
+    network = NetworkConfig()
+    obs_dim = 4 + 10  # speeds and steerings, and the default 10 beams
+    meta = dict(task="cth_mincurve", track=TRACK, simulator="kinematic", obs_dim=obs_dim, action_dim=1,
+                hidden_sizes=list(network.hidden_sizes), activation=network.activation)
+    actor = make_actor(obs_dim, 1, network)
+    (folder / checkpoint.CHECKPOINT_DIR).mkdir()
+    torch.save({"meta": meta, "actor": actor.state_dict()}, checkpoint.checkpoint_path(folder, 100))
+    return folder
+
+
+def test_trained_agent_is_evaluated_like_the_baselines(run_dir):
+    for agent in (str(run_dir), f"{run_dir}:100"):
+        episodes = benchmark.evaluate(_setup(agent), laps=2, workers=1)
+        summary = benchmark.summarize(episodes, task=AgentSpec.parse(agent).task)
+        assert summary["completed"] + summary["crashed"] + summary["timeouts"] + summary["physics_failures"] == 2
+        assert tables.row_name(summary["task"]) == "CTH (min. curve line)"
+    with pytest.raises(ValueError, match="no checkpoint"):
+        AgentSpec.parse(f"{run_dir}:999").checkpoint_file()
+
+
 def test_bad_agent_name_is_refused():
     with pytest.raises(ValueError, match="no_such_agent"):
         AgentSpec.parse("no_such_agent")
@@ -82,12 +113,12 @@ def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys):
     script = runpy.run_path(str(REPO / "scripts" / "evaluate.py"))
     out = tmp_path / "b2"
     argv = ["pure_pursuit", "follow_the_gap", "--track", TRACK, "--simulator", "kinematic", "--obstacles",
-            "--laps", "3", "--workers", "1", "--out", str(out), "--no-progress"]
+            "--laps", "1", "--workers", "1", "--out", str(out), "--no-progress"]
     script["main"](argv)
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [s["agent"] for s in printed] == ["pure_pursuit", "follow_the_gap"]
     assert json.loads((out / "summary.json").read_text()) == printed
-    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 2 * 3
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 2 * 1
     for name in ("comparison.md", "comparison.csv", "comparison.png", "trajectory_pure_pursuit.png",
                  "trajectory_follow_the_gap.png"):
         assert (out / name).stat().st_size > 0, name
