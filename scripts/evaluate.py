@@ -7,19 +7,25 @@ Benchmark 1 is the default (no obstacles, lap time); Benchmark 2 is --obstacles.
 
 from __future__ import annotations
 
-import argparse
-import csv
-import dataclasses
-import json
-import sys
-import time
-from pathlib import Path
+import os
 
-from tqdm import tqdm
+# Nothing here renders, but mujoco picks a GL back end on import: headless EGL rather than a GLFW
+# window that warns without a display.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
-from f1tenth_mj.evaluation import benchmark, plots, tables
-from f1tenth_mj.evaluation.agents import AgentSpec
-from f1tenth_mj.rl.logs import plot_training_curve
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from tqdm import tqdm  # noqa: E402
+
+from f1tenth_mj.evaluation import benchmark, plots, tables  # noqa: E402
+from f1tenth_mj.evaluation.agents import AgentSpec  # noqa: E402
+from f1tenth_mj.rl.logs import plot_training_curve  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
