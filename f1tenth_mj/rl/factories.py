@@ -193,4 +193,8 @@ def make_optimizers(cfg: OptimConfig, loss: TD3Loss) -> tuple[torch.optim.Adam, 
     """Adam for the actor and for the critics, with the TD3 paper's learning rates."""
     actor_params = list(loss.actor_network_params.flatten_keys().values())
     critic_params = list(loss.qvalue_network_params.flatten_keys().values())
-    return torch.optim.Adam(actor_params, lr=cfg.actor_lr), torch.optim.Adam(critic_params, lr=cfg.critic_lr)
+    # The fused kernel is the same Adam with fewer small tensor ops, which dominate at this network size.
+    return (
+        torch.optim.Adam(actor_params, lr=cfg.actor_lr, fused=True),
+        torch.optim.Adam(critic_params, lr=cfg.critic_lr, fused=True),
+    )

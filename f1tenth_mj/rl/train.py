@@ -150,7 +150,9 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
         disable=not config.logging.progress_bar,
         dynamic_ncols=True,
     )
-    for episode in whole_episodes(collector) if counters["steps"] < config.collector.steps else ():
+    # A resumed run that already has its steps trains no further.
+    episodes = whole_episodes(collector) if counters["steps"] < config.collector.steps else ()
+    for episode in episodes:
         counters["steps"] += episode.numel()
         episodes_log.append(episode_row(episode, counters["episodes"], counters["steps"]))
         counters["episodes"] += 1
