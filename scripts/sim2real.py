@@ -33,6 +33,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--obstacles", action="store_true", help="random obstacles per episode (Benchmark 2)")
     parser.add_argument("--distance", type=float, default=open_loop.VALIDITY_DISTANCE,
                         help="driving after a step steer over which the paths must stay within a car width (m)")
+    parser.add_argument("--sweep-speeds", type=float, nargs="+", default=list(open_loop.SWEEP_SPEEDS),
+                        help="speeds of the validity sweep's step steers (m/s)")
+    parser.add_argument("--sweep-accels", type=float, nargs="+", default=list(open_loop.SWEEP_ACCELS),
+                        help="nominal kinematic lateral accelerations of the validity sweep (m/s^2)")
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes for the closed loop")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     return parser.parse_args(argv)
@@ -42,17 +46,17 @@ def _file_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(text).name or text)
 
 
-def run_open_loop(out: Path, params: VehicleParams, distance: float) -> dict:
+def run_open_loop(out: Path, args, params: VehicleParams) -> dict:
     """The standard manoeuvres and the validity sweep on the open field; their tables and figures."""
+    distance = args.distance
     bench = open_loop.Bench.build(params)
-    config = bench.reference.config
     rows = []
-    for manoeuvre in open_loop.standard_manoeuvres(params, config):
+    for manoeuvre in open_loop.standard_manoeuvres(params, bench.reference.config):
         comparison = bench.compare(manoeuvre)
         rows.append(comparison.row(distance, params.width))
         report.plot_manoeuvre(comparison, out / f"manoeuvre_{manoeuvre.name}.png")
     report.write_table(rows, out / "open_loop", "Open loop: kinematic (kin) against MuJoCo (mj)")
-    sweep = open_loop.validity_sweep(bench, distance=distance)
+    sweep = open_loop.validity_sweep(bench, args.sweep_speeds, args.sweep_accels, distance)
     report.write_table(sweep, out / "validity", f"Step steers: path deviation over {distance:g} m after the step")
     report.plot_validity(sweep, params.width, out / "validity.png")
     limit = open_loop.validity_limit(sweep, params.width)
@@ -92,7 +96,7 @@ def main(argv=None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     params = VehicleParams()
     summary = dict(track=str(args.track), laps=args.laps, seed=args.seed, obstacles=args.obstacles,
-                   **run_open_loop(args.out, params, args.distance),
+                   **run_open_loop(args.out, args, params),
                    **run_closed_loop(args.out, args, args.agents, params))
     summary = _finite(summary)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

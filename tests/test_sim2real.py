@@ -1,6 +1,8 @@
 """The sim-to-real comparison measures a real difference, and its tables account for every episode."""
 
+import json
 import math
+import runpy
 
 import numpy as np
 import pytest
@@ -9,6 +11,7 @@ from f1tenth_mj.evaluation.benchmark import SIMULATORS, Episode
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.sim2real import closed_loop, open_loop, transfer
 from f1tenth_mj.vehicle import VehicleParams
+from conftest import REPO
 
 PARAMS = VehicleParams()
 
@@ -123,13 +126,24 @@ def test_transfer_matrix_keeps_empty_rows_and_rejects_missing_episodes():
         transfer.trained_in("/nonexistent/run")
 
 
-def test_pure_pursuit_drives_both_simulators_on_the_same_seeds():
-    drives = closed_loop.drive_in_both(["pure_pursuit"], "oval_small", laps=1, workers=1)
-    assert set(drives) == {("pure_pursuit", sim) for sim in SIMULATORS}
-    (row,) = closed_loop.closed_loop_rows(drives)
-    assert row["laps"] == 1
-    assert row["completion_kinematic"] == 1.0
-    # Both episodes are accounted for, whatever the MuJoCo car's outcome at the friction limit.
-    assert all(len(drives[key]) == 1 and drives[key][0].episode.outcome for key in drives)
-    # Pure pursuit holds both cars near the same racing line, yet not on one identical path.
+def test_script_writes_tables_figures_and_a_json_summary(bench, tmp_path, capsys, monkeypatch):
+    # The module's bench and two short manoeuvres keep the whole pipeline within a few seconds.
+    monkeypatch.setattr(open_loop.Bench, "build", lambda params: bench)
+    monkeypatch.setattr(open_loop, "standard_manoeuvres", lambda params, config: [
+        open_loop.step_steer(2.0, 0.1, params, config, distance=2.0), open_loop.speed_steps((3.0, 0.0), params, config)])
+    main = runpy.run_path(str(REPO / "scripts" / "sim2real.py"))["main"]
+    summary = main(["--track", "oval_small", "--laps", "1", "--workers", "1", "--sweep-speeds", "7",
+                    "--sweep-accels", "2", "14", "--distance", "4", "--out", str(tmp_path)])
+    for name in ("open_loop", "validity", "closed_loop"):
+        assert (tmp_path / f"{name}.md").is_file() and (tmp_path / f"{name}.csv").is_file()
+    assert len(list(tmp_path.glob("manoeuvre_*.png"))) == len(summary["open_loop"])
+    assert (tmp_path / "validity.png").is_file() and (tmp_path / "paths_pure_pursuit.png").is_file()
+    # The sweep's 2 m/s^2 step steer holds, its 14 m/s^2 one parts: the limit lies between them.
+    assert 2.0 < summary["validity"]["limit"] < 14.0
+    # Pure pursuit in both simulators, whatever the MuJoCo car's outcome at the friction limit; it holds both
+    # cars near the same racing line, yet not on one identical path.
+    (row,) = summary["closed_loop"]
+    assert row["agent"] == "pure_pursuit" and row["laps"] == 1 and row["completion_kinematic"] == 1.0
     assert 0.0 < row["rms_path_m"] < 0.3
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed == json.loads((tmp_path / "summary.json").read_text())

@@ -43,6 +43,12 @@ FIELD_SIZE = 80.0
 FIELD_RESOLUTION = 0.2
 """Cell size of the open field's grid (m)."""
 
+SWEEP_SPEEDS = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0)
+"""Speeds of the validity sweep's step steers (m/s)."""
+
+SWEEP_ACCELS = (1.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 10.0, 12.0, 14.0)
+"""Nominal kinematic lateral accelerations of the validity sweep (m/s^2), denser near the grip limit."""
+
 QUANTITIES = ("speed", "yaw_rate", "lateral_accel", "slip_angle")
 """The Trace series every comparison row reports."""
 
@@ -311,8 +317,8 @@ class Bench:
         return compare(self.reference, self.other, manoeuvre, self.pose)
 
 
-def validity_sweep(bench: Bench, speeds=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
-                   lateral_accels=(1, 2, 4, 6, 7, 8, 9, 10, 12, 14), distance: float = VALIDITY_DISTANCE) -> list[dict]:
+def validity_sweep(bench: Bench, speeds=SWEEP_SPEEDS, lateral_accels=SWEEP_ACCELS,
+                   distance: float = VALIDITY_DISTANCE) -> list[dict]:
     """Step steers at each speed sized for each nominal kinematic lateral acceleration (m/s^2); one row each.
 
     The steering for a nominal acceleration a at speed v is atan(a L / v^2) (the kinematic model's
