@@ -130,7 +130,9 @@ def test_script_writes_tables_figures_and_a_json_summary(bench, tmp_path, capsys
     # The module's bench and two short manoeuvres keep the whole pipeline within a few seconds.
     monkeypatch.setattr(open_loop.Bench, "build", lambda params: bench)
     monkeypatch.setattr(open_loop, "standard_manoeuvres", lambda params, config: [
-        open_loop.step_steer(2.0, 0.1, params, config, distance=2.0), open_loop.speed_steps((3.0, 0.0), params, config)])
+        open_loop.step_steer(2.0, 0.1, params, config, distance=2.0),
+        open_loop.speed_steps((3.0, 0.0), params, config),
+    ])
     main = runpy.run_path(str(REPO / "scripts" / "sim2real.py"))["main"]
     summary = main(["--track", "oval_small", "--laps", "1", "--workers", "1", "--sweep-speeds", "7",
                     "--sweep-accels", "2", "14", "--distance", "4", "--out", str(tmp_path)])
