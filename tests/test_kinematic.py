@@ -147,7 +147,10 @@ def test_batched_equals_single(porto):
         car = batch_state.car(i)
         np.testing.assert_array_equal(car.pose, state.pose)
         np.testing.assert_allclose(car.ranges, state.ranges, atol=1e-12)
-        assert (car.crashed, car.progress, car.s) == (state.crashed, state.progress, state.s)
+        assert car.crashed == state.crashed
+        # One car is projected by the single-point search, many by the batch search: the same to rounding.
+        assert car.progress == pytest.approx(state.progress, abs=1e-9)
+        assert abs((car.s - state.s + porto.length / 2) % porto.length - porto.length / 2) < 1e-9
     assert batch_state.crashed[2] and not batch_state.crashed.all()
 
 

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from f1tenth_mj import scene
+from f1tenth_mj.line import Projection
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
 from f1tenth_mj.sim.laps import arc_step, lap_completed
 from f1tenth_mj.sim.rays import RayCaster
@@ -132,7 +133,6 @@ class BatchedKinematic:
         self._x[cars] = 0.0
         self._x[cars, :3] = poses
         self._time[cars] = 0.0
-        self._s[cars] = self.track.centerline.project(poses[:, :2]).s
         self._progress[cars] = 0.0
         self._laps[cars] = 0
         self._lap_start[cars] = 0.0
@@ -140,7 +140,9 @@ class BatchedKinematic:
             self._lap_times[i] = []
         self._crashed[cars] = self._overlapping(poses)
         self._failed[cars] = False
-        self._state = self._observe()
+        projection = self._project(self._x)
+        self._s[cars] = projection.s[cars]
+        self._state = self._observe(projection)
         return self._state
 
     def step(self, speed_ref, steering_ref, n_steps: int = 1) -> BatchState:
@@ -153,17 +155,19 @@ class BatchedKinematic:
         moved = ~(self._crashed | self._failed)
         dt = self.config.control_dt
         for _ in range(n_steps):
-            live = np.flatnonzero(~(self._crashed | self._failed))
-            if len(live) == 0:
+            live = ~(self._crashed | self._failed)
+            if not live.any():
                 break
-            new = np.column_stack(kinematic_step(*self._x[live].T, speed_ref[live], steering_ref[live], self.params, dt))
-            self._x[live] = new
-            self._time[live] += dt
+            # Every car is stepped (whole arrays beat gathering the live ones); only the live ones keep the result.
+            new = np.column_stack(kinematic_step(*self._x.T, speed_ref, steering_ref, self.params, dt))
+            self._x = np.where(live[:, None], new, self._x)
+            self._time += np.where(live, dt, 0.0)
             finite = np.isfinite(new).all(axis=1)
-            self._failed[live[~finite]] = True
-            self._crashed[live[finite]] = self._overlapping(new[finite, :3])
-        self._update_laps(np.flatnonzero(moved & ~self._failed))
-        self._state = self._observe()
+            self._failed |= live & ~finite
+            self._crashed |= live & finite & self._overlapping(np.where(finite[:, None], new[:, :3], 0.0))
+        projection = self._project(self._x)
+        self._update_laps(np.flatnonzero(moved & ~self._failed), projection.s)
+        self._state = self._observe(projection)
         return self._state
 
     @property
@@ -175,12 +179,18 @@ class BatchedKinematic:
         """Whether car footprints at poses (M, 3) overlap a wall or an obstacle."""
         return self.rays.boxes.overlaps(self._footprint, poses, self._half)
 
-    def _update_laps(self, cars: np.ndarray) -> None:
-        """Advance the progress of cars along the center line; count the laps they complete."""
-        if len(cars) == 0:
-            return
+    def _project(self, states: np.ndarray):
+        """Projections (arrays) onto the center line of the cars' positions; a failed car's reads as the origin's."""
+        xy = np.where(np.isfinite(states[:, :2]), states[:, :2], 0.0)
+        line = self.track.centerline
+        if len(xy) == 1:  # the single-point projection is much the faster for one point
+            return Projection(*(np.array([value]) for value in line.project(xy[0])))
+        return line.project(xy)
+
+    def _update_laps(self, cars: np.ndarray, s: np.ndarray) -> None:
+        """Advance the progress of cars to the arc lengths s (n_cars,); count the laps they complete."""
         length = self.track.length
-        s = self.track.centerline.project(self._x[cars, :2]).s
+        s = s[cars]
         self._progress[cars] += arc_step(self._s[cars], s, length)
         self._s[cars] = s
         done = cars[lap_completed(self._progress[cars], self._laps[cars], length)]
@@ -189,8 +199,8 @@ class BatchedKinematic:
         self._lap_start[done] = self._time[done]
         self._laps[done] += 1
 
-    def _observe(self) -> BatchState:
-        """The BatchState of the current states, with a scan of every car."""
+    def _observe(self, projection) -> BatchState:
+        """The BatchState of the current states and their projections, with a scan of every car."""
         x = self._x
         finite = np.isfinite(x).all(axis=1)
         # A failed car's state is not trustworthy; it is reported as it is, but scanned and projected from zeros.
@@ -200,7 +210,6 @@ class BatchedKinematic:
         beta = np.arctan(self.params.lr / wheelbase * np.tan(delta))
         lateral = u * np.tan(beta)
         slip = np.where(np.hypot(u, lateral) > _MIN_SLIP_SPEED, np.arctan2(lateral, u), 0.0)
-        projection = self.track.centerline.project(safe[:, :2])
         return BatchState(
             time=self._time.copy(),
             pose=x[:, :3].copy(),

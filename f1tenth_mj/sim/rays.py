@@ -15,6 +15,8 @@ with numpy gives MuJoCo's `mj_ray` distances (to rounding) at a fraction of its 
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -24,9 +26,13 @@ WALL_GROUP = 1
 OBSTACLE_GROUP = 4
 RAY_HEIGHT = 0.1
 """Height of the beams above the floor (m)."""
+SPARSE_BEAMS = 64
+"""Scans of at most this many beams test each beam on its own (`Boxes.cast_beams`), larger ones side by side (`Boxes.cast`)."""
 
-# Cell-box pairs per chunk when the cell tables are built.
-_CHUNK = 1 << 22
+# Cell size (m) and direction sectors of the cell lists of sparse scans.
+_SPARSE_CELL = 0.5
+_SECTORS = 32
+
 # Beams within this angle of a side's end count as meeting it (a beam through a corner meets both sides).
 _ANGLE_EPS = 1e-9
 # Outward normal of a side in box coordinates, by 2 kind + (sign > 0): -x, +x, -y, +y.
@@ -36,35 +42,88 @@ _COPIES = np.array([[0.0], [2 * np.pi]])
 
 
 class _CellIndex:
-    """A uniform grid that lists, per cell, the boxes within `reach` of any point of the cell."""
+    """A uniform grid that lists, per cell (and per direction sector), the boxes within `reach` of the cell.
 
-    def __init__(self, centers: np.ndarray, radii: np.ndarray, distance, reach: float, cell_size: float):
-        """distance(points (P, 2)) -> (P, M) distances from points to the M boxes, whose centres and circumradii are given."""
+    With sectors > 1, row cell * sectors + q lists only the boxes that a ray from a point of the cell, heading
+    into sector q (directions [q, q + 1) 2 pi / sectors), could meet. Row r lists flat[start[r]:start[r] + count[r]];
+    without sectors, `table` (rows, width) holds the same lists padded with the index one past the last box.
+    """
+
+    def __init__(self, boxes: np.ndarray, reach: float, cell_size: float, sectors: int = 1):
+        """boxes: packed rows (M, 9) as in Boxes."""
         self.cell_size = cell_size
-        if len(centers) == 0:
-            self.origin = np.zeros(2)
-            self.shape = (1, 1)
-            self.table = np.zeros((1, 0), dtype=np.int64)
-            return
-        lo = centers.min(axis=0) - radii.max() - reach
-        hi = centers.max(axis=0) + radii.max() + reach
+        self.sectors = sectors
+        self.rows = None  # the padded table with the moving boxes appended, kept by Boxes
+        radius = np.hypot(boxes[:, 6], boxes[:, 7])
+        if len(boxes):
+            lo = boxes[:, :2].min(axis=0) - radius.max() - reach
+            hi = boxes[:, :2].max(axis=0) + radius.max() + reach
+        else:
+            lo, hi = np.zeros(2), np.full(2, cell_size)
         self.origin = lo
         self.shape = tuple(np.maximum(np.ceil((hi - lo) / cell_size).astype(int), 1))
-        ix, iy = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
-        cell_centers = lo + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * cell_size
-        # A box can reach a point of a cell only if it comes this close to the cell's centre.
-        limit = reach + cell_size / np.sqrt(2.0)
-        near = np.concatenate([distance(chunk) <= limit for chunk in np.array_split(
-            cell_centers, max(1, len(cell_centers) * len(radii) // _CHUNK))])
-        width = max(int(near.sum(axis=1).max()), 1)
-        # Pad with an index one past the last box: callers append a box that never hits.
-        order = np.argsort(~near, axis=1, kind="stable")[:, :width]
-        self.table = np.where(np.take_along_axis(near, order, axis=1), order, len(radii))
+        self._last = np.array(self.shape) - 1
+        self._strides = np.array([self.shape[1], 1])
+        rows, ids = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
+        # Box by box over the block of cells its reach covers: far fewer pairs than all cells with all boxes.
+        for i, box in enumerate(boxes):
+            first = np.maximum(((box[:2] - radius[i] - reach - lo) // cell_size).astype(int), 0)
+            last = np.minimum(((box[:2] + radius[i] + reach - lo) // cell_size).astype(int), self._last)
+            ix, iy = np.meshgrid(np.arange(first[0], last[0] + 1), np.arange(first[1], last[1] + 1), indexing="ij")
+            cells = (ix * self.shape[1] + iy).ravel()
+            centers = lo + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * cell_size
+            reached = _reachable(centers, box, reach, cell_size, sectors)
+            cell, sector = np.nonzero(reached)
+            rows.append(cells[cell] * sectors + sector)
+            ids.append(np.full(len(cell), i))
+        row, box_id = np.concatenate(rows), np.concatenate(ids)
+        order = np.argsort(row, kind="stable")
+        n_rows = self.shape[0] * self.shape[1] * sectors
+        self.count = np.bincount(row, minlength=n_rows)
+        self.start = np.cumsum(self.count) - self.count
+        self.flat = box_id[order]
+        self.table = None
+        if sectors == 1:
+            self.table = np.full((n_rows, max(int(self.count.max(initial=0)), 1)), len(boxes))
+            sorted_rows = row[order]
+            self.table[sorted_rows, np.arange(len(order)) - self.start[sorted_rows]] = self.flat
 
     def cells(self, xy: np.ndarray) -> np.ndarray:
-        """Cell numbers (B,) of points (B, 2), rows of `table`; points off the grid get a border cell (no box in reach)."""
-        cells = np.floor((xy - self.origin) / self.cell_size).astype(np.int64)
-        return np.ravel_multi_index((cells[:, 0], cells[:, 1]), self.shape, mode="clip")
+        """Cell numbers (B,) of points (B, 2); points off the grid get a border cell (no box in reach)."""
+        cells = np.minimum(np.maximum((xy - self.origin) // self.cell_size, 0), self._last).astype(np.int64)
+        return cells @ self._strides
+
+
+_CORNERS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
+
+
+def _reachable(points: np.ndarray, box: np.ndarray, reach: float, cell_size: float, sectors: int) -> np.ndarray:
+    """(P, sectors): whether a ray from within the cell of side cell_size centred at each point, heading into each
+    sector, may meet the box (a packed row) within reach."""
+    rel = points - box[:2]
+    local = rel[:, :1] * box[2:4] + rel[:, 1:] * box[4:6]
+    distance = np.linalg.norm(np.maximum(np.abs(local) - box[6:8], 0.0), axis=1)
+    cell_radius = cell_size / np.sqrt(2.0)
+    near = distance <= reach + cell_radius
+    if sectors == 1:
+        return near[:, None]
+    # Directions from the cell to the box span those to the corners of box - cell (a Minkowski difference):
+    # the 4 box corners less the 4 cell corners, relative to the bearing of the box's centre.
+    half = box[6:8] * _CORNERS
+    box_corners = half[:, :1] * box[[2, 4]] + half[:, 1:] * box[[3, 5]]
+    offsets = (box_corners[:, None, :] - 0.5 * cell_size * _CORNERS[None]).reshape(16, 2)
+    bearing = np.arctan2(-rel[:, 1], -rel[:, 0])
+    vectors = offsets[None] - rel[:, None, :]
+    spread = (np.arctan2(vectors[..., 1], vectors[..., 0]) - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi
+    lo, hi = spread.min(axis=1), spread.max(axis=1)
+    # A box within a cell's radius of its centre may surround part of the cell: every direction.
+    outside = distance > cell_radius
+    center = bearing + np.where(outside, (lo + hi) / 2, 0.0)
+    halfwidth = np.where(outside, (hi - lo) / 2, np.pi)
+    width = 2 * np.pi / sectors
+    middle = (np.arange(sectors) + 0.5) * width
+    gap = np.abs((center[:, None] - middle[None, :] + np.pi) % (2 * np.pi) - np.pi)
+    return near[:, None] & (gap <= halfwidth[:, None] + width / 2)
 
 
 class Boxes:
@@ -109,20 +168,13 @@ class Boxes:
         cos, sin = np.cos(yaw), np.sin(yaw)
         return np.column_stack([pos[cut, :2], cos, -sin, sin, cos, size[cut, :2], yaw])
 
-    def index(self, reach: float, cell_size: float = 1.0) -> _CellIndex:
-        """A grid listing, per cell, the fixed boxes within reach (a ray's range, a footprint's radius) and all moving ones."""
-        fixed = self.fixed
-        index = _CellIndex(fixed[:, :2], np.hypot(fixed[:, 6], fixed[:, 7]), self._fixed_distance, reach, cell_size)
-        self._indexes.append(index)
-        index.rows = self._with_moving(index.table)
+    def index(self, reach: float, cell_size: float = 1.0, sectors: int = 1) -> _CellIndex:
+        """A grid listing, per cell (and direction sector), the fixed boxes within reach and all moving ones."""
+        index = _CellIndex(self.fixed, reach, cell_size, sectors)
+        if index.table is not None:
+            self._indexes.append(index)
+            index.rows = self._with_moving(index.table)
         return index
-
-    def _fixed_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distances (P, M) from points (P, 2) to the rectangles of the fixed boxes."""
-        fixed = self.fixed
-        rel = points[:, None, :] - fixed[None, :, :2]
-        local = rel[..., :1] * fixed[:, 2:4] + rel[..., 1:] * fixed[:, 4:6]
-        return np.linalg.norm(np.maximum(np.abs(local) - fixed[:, 6:8], 0.0), axis=-1)
 
     def _pack(self) -> None:
         # Row len(fixed) is the padding of the cell tables: far away, so that it faces nothing and meets nothing.
@@ -158,7 +210,7 @@ class Boxes:
         rows = index.rows[index.cells(poses[:, :2])]
         n_cand = rows.shape[1]
         box = self.packed[rows.ravel()]
-        rel = np.repeat(poses[:, :2], n_cand, axis=0) - box[:, :2]
+        rel = (poses[:, None, :2] - box.reshape(n_cars, n_cand, -1)[..., :2]).reshape(-1, 2)
         local = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
         # Distance from the origin to the line of the x side and of the y side that face it (if positive).
         dist = np.abs(local) - box[:, 6:8]
@@ -190,10 +242,47 @@ class Boxes:
             beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - offset, counts)
             np.minimum.at(ranges, beam, d[side] / np.cos(base[side] + beam * step))
         ranges = ranges.reshape(n_cars, n_beams)
-        inside = (dist.max(axis=1) < 0).reshape(n_cars, n_cand).any(axis=1)
+        inside = (np.maximum(dist[:, 0], dist[:, 1]) < 0).reshape(n_cars, n_cand).any(axis=1)
         ranges[inside] = 0.0
         return ranges
 
+
+    def cast_beams(self, index: _CellIndex, poses: np.ndarray, beam_angles: np.ndarray, max_range: float) -> np.ndarray:
+        """Distances (B, N) along beam_angles (relative to each yaw) from poses (B, 3); misses read max_range.
+
+        Each beam is slab-tested against the boxes index lists for its cell and direction sector, and against
+        the moving boxes: cheaper than `cast` for a few beams. index must reach max_range. A beam starting
+        inside a box reads 0.
+        """
+        n_cars, n_beams = len(poses), len(beam_angles)
+        theta = (poses[:, 2:3] + beam_angles).ravel()
+        sector = np.minimum(np.mod(theta, 2 * np.pi) * (index.sectors / (2 * np.pi)), index.sectors - 1).astype(np.int64)
+        row = np.repeat(index.cells(poses[:, :2]) * index.sectors, n_beams) + sector
+        count = index.count[row]
+        ray = np.repeat(np.arange(len(row)), count)
+        box_id = index.flat[np.arange(len(ray)) - np.repeat(np.cumsum(count) - count - index.start[row], count)]
+        moving = np.arange(len(self.fixed) + 1, len(self.packed))
+        if len(moving):
+            ray = np.concatenate([ray, np.repeat(np.arange(len(row)), len(moving))])
+            box_id = np.concatenate([box_id, np.tile(moving, len(row))])
+        box = self.packed[box_id]
+        rel = poses[ray // n_beams, :2] - box[:, :2]
+        # Ray origin and direction in each box's coordinates.
+        origin = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
+        cos, sin = np.cos(theta)[ray, None], np.sin(theta)[ray, None]
+        direction = cos * box[:, 2:4] + sin * box[:, 4:6]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inverse = 1.0 / direction
+            low = (-box[:, 6:8] - origin) * inverse
+            high = (box[:, 6:8] - origin) * inverse
+        # fmin/fmax drop the NaN of a ray running exactly along a face (0 * inf): that slab then does not limit it.
+        near, far = np.fmin(low, high), np.fmax(low, high)
+        enter = np.fmax(near[:, 0], near[:, 1])
+        leave = np.fmin(far[:, 0], far[:, 1])
+        ranges = np.full(len(row), max_range)
+        hit = (enter <= leave) & (leave >= 0)
+        np.minimum.at(ranges, ray[hit], np.maximum(enter[hit], 0.0))
+        return ranges.reshape(n_cars, n_beams)
 
     def overlaps(self, index: _CellIndex, poses: np.ndarray, half: tuple[float, float]) -> np.ndarray:
         """Whether rectangles of half extents (along, across) centred at poses (B, 3) overlap any box (B,); touching is not overlapping.
@@ -203,7 +292,11 @@ class Boxes:
         rows = index.rows[index.cells(poses[:, :2])]
         n_cand = rows.shape[1]
         box = self.packed[rows.ravel()]
-        rel = box[:, :2] - np.repeat(poses[:, :2], n_cand, axis=0)
+        rel = (box.reshape(len(poses), n_cand, -1)[..., :2] - poses[:, None, :2]).reshape(-1, 2)
+        # Boxes beyond the sum of the circumradii cannot touch: often none is that close, and the test ends here.
+        near = np.einsum("ij,ij->i", rel, rel) <= (math.hypot(*half) + np.hypot(box[:, 6], box[:, 7])) ** 2
+        if not near.any():
+            return np.zeros(len(poses), dtype=bool)
         cos_c, sin_c = np.repeat(np.cos(poses[:, 2]), n_cand), np.repeat(np.sin(poses[:, 2]), n_cand)
         in_car = np.abs([rel[:, 0] * cos_c + rel[:, 1] * sin_c, rel[:, 1] * cos_c - rel[:, 0] * sin_c])
         in_box = np.abs(rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]).T
@@ -213,7 +306,8 @@ class Boxes:
         a, b = half
         hx, hy = box[:, 6], box[:, 7]
         apart = (
-            (in_car[0] > a + hx * c + hy * s)
+            ~near
+            | (in_car[0] > a + hx * c + hy * s)
             | (in_car[1] > b + hx * s + hy * c)
             | (in_box[0] > hx + a * c + b * s)
             | (in_box[1] > hy + a * s + b * c)
@@ -233,7 +327,13 @@ class RayCaster:
         self.config = config
         self.beam_angles = config.beam_angles
         self.boxes = Boxes(model, height=height)
-        self._index = self.boxes.index(reach=config.max_range)
+        # A few beams are cast one by one against the boxes of their cell and direction; a dense fan side by side.
+        if config.num_beams <= SPARSE_BEAMS:
+            self._index = self.boxes.index(config.max_range, cell_size=_SPARSE_CELL, sectors=_SECTORS)
+            self._cast = self.boxes.cast_beams
+        else:
+            self._index = self.boxes.index(config.max_range)
+            self._cast = self.boxes.cast
 
     def scan(self, data: mujoco.MjData, pose) -> np.ndarray:
         """Ranges (num_beams,) from pose (x, y, yaw), with the obstacles where data has them."""
@@ -245,4 +345,4 @@ class RayCaster:
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must have shape (B, 3), got {poses.shape}")
         self.boxes.refresh(data)
-        return self.boxes.cast(self._index, poses, self.beam_angles, self.config.max_range)
+        return self._cast(self._index, poses, self.beam_angles, self.config.max_range)
