@@ -103,8 +103,9 @@ def _add_floor(spec: mujoco.MjSpec, center: np.ndarray, half: np.ndarray) -> Non
     )
     floor = spec.add_material(name="floor", reflectance=0.0, texrepeat=[1.0, 1.0], texuniform=True)
     floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    # The plane's third size is its rendering grid: 1 m cells draw ~5x faster offscreen than 5 cm cells.
     spec.worldbody.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[*center, 0.0], size=[*half, 0.05],
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[*center, 0.0], size=[*half, 1.0],
         material="floor", group=0, friction=[1.0, 0.005, 0.0001],
     )
 
