@@ -175,7 +175,8 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
                     actor_losses.append(actor_loss)
             collector.update_policy_weights_()
 
-        if counters["steps"] >= next_log:
+        done = counters["steps"] >= config.collector.steps
+        if counters["steps"] >= next_log or done:
             if critic_losses:
                 updates_log.append(
                     {
@@ -189,7 +190,6 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str,
             next_log = (counters["steps"] // every_log + 1) * every_log
         bar.update(episode.numel())
         bar.set_postfix(episodes=counters["episodes"], completion=f"{sum(recent) / len(recent):.2f}", refresh=False)
-        done = counters["steps"] >= config.collector.steps
         if counters["steps"] >= next_checkpoint or done:
             save()
             next_checkpoint = (counters["steps"] // every_checkpoint + 1) * every_checkpoint
