@@ -97,11 +97,12 @@ def test_matches_mujoco_on_a_real_track_with_obstacles(porto, num_beams, fov):
     assert checked >= 4
 
 
-def test_batched_scan_equals_single_scans(porto):
+@pytest.mark.parametrize("num_beams", [21, 200])
+def test_batched_scan_equals_single_scans(porto, num_beams):
     track, model, data = porto
     scene.set_obstacles(model, data, np.zeros((0, 3)))
     mujoco.mj_forward(model, data)
-    caster = RayCaster(model, SimConfig(num_beams=21, fov=1.5 * np.pi))
+    caster = RayCaster(model, SimConfig(num_beams=num_beams, fov=1.5 * np.pi))
     s = np.linspace(0, track.length, 17, endpoint=False)
     poses = np.column_stack([track.centerline.point_at(s), track.centerline.heading_at(s) + 0.3])
     batch = caster.scan_batch(data, poses)
