@@ -46,6 +46,8 @@ _LINE_HEIGHT = 0.01
 _LINE_SPACING = 0.25
 _LINE_SEGMENTS = 600
 """Vertex spacing (m) and most segments of the drawn racing line: one geom per segment keeps it cheap to draw."""
+_ZERO3 = np.zeros(3)
+_IDENTITY = np.eye(3).ravel()
 
 
 def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
@@ -75,7 +77,7 @@ def add_line(scene_: mujoco.MjvScene, start, end, rgba, width: float = 2.0) -> N
     if scene_.ngeom >= scene_.maxgeom:
         return
     geom = scene_.geoms[scene_.ngeom]
-    mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+    mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, _ZERO3, _ZERO3, _IDENTITY, np.asarray(rgba, np.float32))
     mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width, np.asarray(start, float), np.asarray(end, float))
     scene_.ngeom += 1
 
@@ -111,7 +113,8 @@ class FrameRenderer:
             length = np.linalg.norm(xy - np.roll(xy, 1, axis=0), axis=1).sum()
             count = int(np.clip(length / _LINE_SPACING, 3, min(_LINE_SEGMENTS, len(xy))))
             xy = xy[np.linspace(0, len(xy), count, endpoint=False).astype(int)]
-            self.line = np.column_stack([xy, np.full(len(xy), _LINE_HEIGHT)])
+            points = np.column_stack([xy, np.full(len(xy), _LINE_HEIGHT)])
+            self.line = list(zip(points, np.roll(points, -1, axis=0)))
 
     def frame(self, data: mujoco.MjData, state: SimState | None = None) -> np.ndarray:
         """One (H, W or 2W, 3) uint8 image; rays drawn when a state and a config are given."""
@@ -124,7 +127,7 @@ class FrameRenderer:
 
     def _decorate(self, scene_: mujoco.MjvScene, state: SimState | None) -> None:
         if self.line is not None:
-            for a, b in zip(self.line, np.roll(self.line, -1, axis=0)):
+            for a, b in self.line:
                 add_line(scene_, a, b, _LINE_RGBA, width=3.0)
         if state is not None and self.config is not None:
             start, ends, hits = ray_segments(state, self.config)
