@@ -2,15 +2,19 @@
 
 Walls (geom group 1) and obstacles (group 4) are upright boxes, so a horizontal ray at a fixed height meets
 them exactly where it meets their rectangular footprints in the plane. Casting against those rectangles
-with numpy gives MuJoCo's `mj_ray` distances (to rounding) at a fraction of its cost:
+with numpy gives MuJoCo's `mj_ray` distances (to rounding) at a fraction of its cost. A grid of cells,
+built once, lists per cell the wall boxes a ray from the cell can reach; moving boxes (obstacles) are
+tested always. Two casts share it:
 
-- a grid of cells lists, per cell, the wall boxes within reach of any point of the cell (built once);
-- of each candidate box only the sides facing the ray origin are kept, and a beam meets such a side exactly
-  when its direction lies between the directions to the side's two ends; the beams in that angle follow
-  from the evenly spaced beam layout by index arithmetic, so each beam is tested only against the few sides
-  it actually crosses (no per-beam, per-box slab test);
-- the distance to a side along beam angle theta is d / cos(theta - phi) (d the distance to the side's line,
-  phi the direction of its inward normal), and the nearest per beam wins.
+- a dense fan (`Boxes.cast`, e.g. a 1080-beam LiDAR): of each listed box only the sides facing the origin
+  are kept; a beam meets such a side exactly when its direction lies between the directions to the side's
+  ends, and the beams in that angle follow from the even beam spacing by index arithmetic, so each beam is
+  only tested against the sides it crosses: distance d / cos(theta - phi), d the distance to the side's
+  line and phi its inward normal; the nearest per beam wins;
+- a few beams (`Boxes.cast_beams`, e.g. the paper's 10): the grid also splits directions into sectors,
+  and each beam is slab-tested against the few boxes listed for its cell and sector.
+
+The same boxes give the exact footprint test of the kinematic model (`Boxes.overlaps`).
 """
 
 from __future__ import annotations
