@@ -49,10 +49,12 @@ def test_script_end_to_end_and_resume(tmp_path):
     """
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     whole_process = _start(*TINY, "--steps", 120, "--out", whole)
-    first_leg = _finish(_start(*TINY, "--steps", 60, "--out", cut))
-    # The second leg as scripts/train.py --resume runs it: the saved config plus the flags given now.
-    resumed = TrainConfig.load(cut / "config.json")
-    resumed.collector.steps = 120
+    # The cut run in this process (no second start-up), as scripts/train.py runs it: flags onto the
+    # defaults, then for --resume onto the saved config.
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser)
+    first_leg = train(apply_flags(TrainConfig(), parser.parse_args([*TINY, "--steps", "60"])), cut)
+    resumed = apply_flags(TrainConfig.load(cut / "config.json"), parser.parse_args(["--steps", "120"]))
     second_leg = train(resumed, cut, resume=True)
     summary = _finish(whole_process)
 
