@@ -23,7 +23,7 @@ class EnvConfig:
 
     task: str = "cth_mincurve"
     """Task name, one of tasks.ALL_TASKS."""
-    track: str = "porto"
+    track: str = "oval_small"
     """Built-in track name or path to a map YAML."""
     simulator: str = "mujoco"
     """Simulator: mujoco or kinematic."""

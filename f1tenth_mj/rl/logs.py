@@ -83,7 +83,7 @@ def plot_training_curve(episodes_csv: Path, png: Path, window: int = 100, title:
     top.plot(episode, moving_average(returns, window), color="tab:blue", linewidth=2.0, label=f"average of {window}")
     top.set_ylabel("Average reward")
     top.grid(True, linestyle="--")
-    top.legend(loc="lower right")
+    top.legend(loc="best")
     bottom.plot(episode, moving_average(completed, window), color="tab:green", label="laps completed")
     bottom.plot(episode, moving_average(crashed, window), color="tab:red", label="crashes")
     bottom.set_ylim(-0.05, 1.05)
