@@ -39,6 +39,7 @@ from f1tenth_mj.sim.rays import RAY_HEIGHT  # noqa: E402
 CAMERAS = ("chase", "top", "both")
 """Views of a video: the car's chase camera, the scene's top-down camera, or both side by side."""
 
+# Beams that hit a wall or an obstacle red, beams that see nothing within range green.
 _RAY_RGBA = (0.1, 0.9, 0.2, 1.0)
 _RAY_HIT_RGBA = (1.0, 0.2, 0.1, 1.0)
 _LINE_RGBA = (0.2, 0.6, 1.0, 1.0)
@@ -51,7 +52,7 @@ _IDENTITY = np.eye(3).ravel()
 
 
 def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    """An offscreen renderer on the MUJOCO_GL back end (egl or osmesa), even if mujoco was imported before it was set."""
+    """An offscreen renderer on the MUJOCO_GL back end (egl or osmesa), even if mujoco was imported first."""
     backend = os.environ["MUJOCO_GL"].lower()
     if backend in ("egl", "osmesa"):
         from mujoco.rendering.classic import gl_context  # noqa: PLC0415
@@ -154,7 +155,8 @@ class PoseReplay:
     def show(self, state: SimState, obstacles) -> mujoco.MjData:
         """Poses the car (chassis at its ride height, front wheels at their Ackermann angles) and the obstacles."""
         x, y, yaw = state.pose
-        self.data.qpos[self._chassis:self._chassis + 7] = (x, y, self.params.cg_height, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))
+        chassis = (x, y, self.params.cg_height, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        self.data.qpos[self._chassis:self._chassis + 7] = chassis
         self.data.qpos[self._steer] = car_model.ackermann_angles(state.steering, self.params)
         scene.set_obstacles(self.model, self.data, obstacles)
         # Positions and cameras only: nothing of the dynamics is needed to draw a pose.

@@ -17,7 +17,7 @@ from f1tenth_mj.evaluation import benchmark
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("agent", help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
+    parser.add_argument("agent", help="pure_pursuit, follow_the_gap, or a training run folder (RUN_DIR[:CHECKPOINT])")
     parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
     parser.add_argument("--simulator", default="mujoco", choices=benchmark.SIMULATORS, help="simulator to race in")
     parser.add_argument("--obstacles", action="store_true", help="random obstacles, as in Benchmark 2")

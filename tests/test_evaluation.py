@@ -4,6 +4,7 @@ import json
 import math
 import runpy
 
+import numpy as np
 import pytest
 from conftest import REPO
 
@@ -52,7 +53,7 @@ def test_same_seed_same_results_other_seed_other_obstacles(pure_pursuit_episodes
     assert _same(again, pure_pursuit_episodes)
     evaluator = benchmark.Evaluator(_setup("pure_pursuit"))
     other = benchmark.Evaluator(_setup("pure_pursuit", seed=4))
-    assert not (evaluator.obstacles(0).shape == other.obstacles(0).shape and (evaluator.obstacles(0) == other.obstacles(0)).all())
+    assert not np.array_equal(evaluator.obstacles(0), other.obstacles(0))
 
 
 def test_worker_count_does_not_change_results(pure_pursuit_episodes):

@@ -18,8 +18,9 @@ from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 from f1tenth_mj.plots import plot_track  # noqa: E402
 
 
-def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size: float = 0.6, ax=None, title: str = ""):
-    """The track in grey, the reference line dashed green, the driven path coloured by speed, obstacles, a crash as x."""
+def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size: float = 0.6, ax=None,
+                    title: str = ""):
+    """The track in grey, the reference line dashed green, the path coloured by speed, obstacles, a crash as x."""
     if len(trajectory.poses) < 2:
         raise ValueError(f"a trajectory needs at least 2 poses to draw, got {len(trajectory.poses)}")
     own_figure = ax is None
