@@ -1,4 +1,7 @@
-"""Train a TD3 agent on one task: python scripts/train.py --task cth_mincurve --track porto --out runs/porto.
+"""Train a TD3 agent on one task, e.g.
+
+    python scripts/train.py --task cth_mincurve --track ../shared/maps/porto/porto.yaml --out runs/porto
+
 
 Every config field is a flag (see --help); the defaults are the paper's. `--resume RUN_DIR` continues the
 run saved in RUN_DIR from its last checkpoint, with its saved config and any flags given now (e.g. more

@@ -47,7 +47,7 @@ class CollectorConfig:
 class ReplayBufferConfig:
     """Where transitions are kept."""
 
-    size: int = 1_000_000
+    buffer_size: int = 1_000_000
     """Capacity in transitions (the TD3 paper keeps the whole run)."""
 
 
@@ -113,7 +113,7 @@ class TrainConfig:
     def __post_init__(self):
         positive = {
             "collector.steps": self.collector.steps,
-            "replay_buffer.size": self.replay_buffer.size,
+            "replay_buffer.buffer_size": self.replay_buffer.buffer_size,
             "optim.batch_size": self.optim.batch_size,
             "optim.policy_delay": self.optim.policy_delay,
             "logging.checkpoint_every": self.logging.checkpoint_every,
@@ -185,7 +185,12 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
         for field in dataclasses.fields(section.default_factory):
             flag = "--" + field.name.replace("_", "-")
             default = field.default
-            kwargs = dict(dest=f"{section.name}.{field.name}", default=argparse.SUPPRESS, help=docs[field.name])
+            kwargs = dict(
+                dest=f"{section.name}.{field.name}",
+                default=argparse.SUPPRESS,
+                help=docs[field.name],
+                metavar=None if isinstance(default, bool) else field.name.upper(),
+            )
             if isinstance(default, bool):
                 group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             elif isinstance(default, tuple):

@@ -122,7 +122,7 @@ def whole_episodes(collector: Collector):
 
 def make_replay_buffer(cfg: ReplayBufferConfig, batch_size: int) -> TensorDictReplayBuffer:
     """Uniform replay in memory; no prefetch thread, so sampling follows torch's seed."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.size), batch_size=batch_size)
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=batch_size)
 
 
 def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
