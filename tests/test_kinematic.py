@@ -145,7 +145,8 @@ def test_batched_equals_single(porto):
         for _ in range(20):
             state = single.step(speeds[i], steers[i], 5)
         car = batch_state.car(i)
-        np.testing.assert_array_equal(car.pose, state.pose)
+        # One car runs on Python floats (math), many on numpy arrays: the same to rounding.
+        np.testing.assert_allclose(car.pose, state.pose, rtol=0, atol=1e-9)
         np.testing.assert_allclose(car.ranges, state.ranges, atol=1e-12)
         assert car.crashed == state.crashed
         # One car is projected by the single-point search, many by the batch search: the same to rounding.

@@ -33,25 +33,36 @@ _MIN_SLIP_SPEED = 1e-3
 _FOOTPRINT_CELL = 0.25
 
 
-def kinematic_step(x, y, yaw, u, delta, speed_ref, steering_ref, params: VehicleParams, dt: float) -> tuple:
-    """(x, y, yaw, u, delta) one control step of dt later under the references; scalars or arrays alike."""
+class _Scalars:
+    """The array functions kinematic_step uses, for Python floats: math is many times faster than numpy on scalars."""
+
+    pi = math.pi
+    tan, arctan, cos, sin = staticmethod(math.tan), staticmethod(math.atan), staticmethod(math.cos), staticmethod(math.sin)
+    minimum, maximum = staticmethod(min), staticmethod(max)
+
+    @staticmethod
+    def where(condition, a, b):
+        return a if condition else b
+
+
+def kinematic_step(x, y, yaw, u, delta, speed_ref, steering_ref, params: VehicleParams, dt: float, xp=np) -> tuple:
+    """(x, y, yaw, u, delta) one control step of dt later under the references: arrays (xp=np), or floats (xp=_Scalars)."""
     p = params
-    # np.minimum/np.maximum rather than np.clip: the same clipping, far less overhead on scalars.
-    speed_ref = np.minimum(np.maximum(speed_ref, -p.max_speed), p.max_speed)
-    steering_ref = np.minimum(np.maximum(steering_ref, -p.max_steering), p.max_steering)
-    accel = np.minimum(np.maximum(p.speed_gain * (speed_ref - u), -p.max_decel), p.max_accel)
-    u = np.minimum(np.maximum(u + accel * dt, -p.max_speed), p.max_speed)
-    rate = np.minimum(np.maximum(p.steering_gain * (steering_ref - delta), -p.max_steering_rate), p.max_steering_rate)
-    delta = np.minimum(np.maximum(delta + rate * dt, -p.max_steering), p.max_steering)
-    tan = np.tan(delta)
-    beta = np.arctan(p.lr / p.wheelbase * tan)
+    speed_ref = xp.minimum(xp.maximum(speed_ref, -p.max_speed), p.max_speed)
+    steering_ref = xp.minimum(xp.maximum(steering_ref, -p.max_steering), p.max_steering)
+    accel = xp.minimum(xp.maximum(p.speed_gain * (speed_ref - u), -p.max_decel), p.max_accel)
+    u = xp.minimum(xp.maximum(u + accel * dt, -p.max_speed), p.max_speed)
+    rate = xp.minimum(xp.maximum(p.steering_gain * (steering_ref - delta), -p.max_steering_rate), p.max_steering_rate)
+    delta = xp.minimum(xp.maximum(delta + rate * dt, -p.max_steering), p.max_steering)
+    tan = xp.tan(delta)
+    beta = xp.arctan(p.lr / p.wheelbase * tan)
     half_turn = 0.5 * u * tan / p.wheelbase * dt
     # Chord of the arc: the centre of gravity's speed u / cos(beta) times dt, times sin(half_turn) / half_turn.
-    shrink = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / np.where(half_turn == 0.0, 1.0, half_turn))
-    chord = u / np.cos(beta) * dt * shrink
+    shrink = xp.where(half_turn == 0.0, 1.0, xp.sin(half_turn) / xp.where(half_turn == 0.0, 1.0, half_turn))
+    chord = u / xp.cos(beta) * dt * shrink
     heading = yaw + beta + half_turn
-    yaw = (yaw + 2 * half_turn + np.pi) % (2 * np.pi) - np.pi
-    return x + chord * np.cos(heading), y + chord * np.sin(heading), yaw, u, delta
+    yaw = (yaw + 2 * half_turn + xp.pi) % (2 * xp.pi) - xp.pi
+    return x + chord * xp.cos(heading), y + chord * xp.sin(heading), yaw, u, delta
 
 
 @dataclasses.dataclass
@@ -122,8 +133,10 @@ class BatchedKinematic:
         of all cars without obstacles clears them.
         """
         cars = np.arange(self.n_cars) if cars is None else np.atleast_1d(np.asarray(cars, dtype=np.int64))
-        poses = np.broadcast_to(np.asarray(self.track.start_pose if poses is None else poses, dtype=np.float64),
-                                (len(cars), 3))
+        poses = np.asarray(self.track.start_pose if poses is None else poses, dtype=np.float64)
+        if poses.shape not in ((3,), (len(cars), 3)):
+            raise ValueError(f"poses must have shape (3,) or ({len(cars)}, 3), got {poses.shape}")
+        poses = np.broadcast_to(poses, (len(cars), 3))
         if not np.all(np.isfinite(poses)):
             raise ValueError(f"poses must be finite, got {poses.tolist()!r}")
         if obstacles is not None or len(cars) == self.n_cars:
@@ -153,6 +166,18 @@ class BatchedKinematic:
         steering_ref = np.broadcast_to(np.asarray(steering_ref, dtype=np.float64), (self.n_cars,))
         self._failed |= ~(np.isfinite(speed_ref) & np.isfinite(steering_ref)) & ~self._crashed
         moved = ~(self._crashed | self._failed)
+        if self.n_cars == 1:
+            if moved[0]:
+                self._step_one(float(speed_ref[0]), float(steering_ref[0]), n_steps)
+        else:
+            self._step_all(speed_ref, steering_ref, n_steps)
+        projection = self._project(self._x)
+        self._update_laps(np.flatnonzero(moved & ~self._failed), projection.s)
+        self._state = self._observe(projection)
+        return self._state
+
+    def _step_all(self, speed_ref: np.ndarray, steering_ref: np.ndarray, n_steps: int) -> None:
+        """n_steps control steps of every car that has not stopped, on whole arrays."""
         dt = self.config.control_dt
         for _ in range(n_steps):
             live = ~(self._crashed | self._failed)
@@ -165,10 +190,22 @@ class BatchedKinematic:
             finite = np.isfinite(new).all(axis=1)
             self._failed |= live & ~finite
             self._crashed |= live & finite & self._overlapping(np.where(finite[:, None], new[:, :3], 0.0))
-        projection = self._project(self._x)
-        self._update_laps(np.flatnonzero(moved & ~self._failed), projection.s)
-        self._state = self._observe(projection)
-        return self._state
+
+    def _step_one(self, speed_ref: float, steering_ref: float, n_steps: int) -> None:
+        """n_steps control steps of a batch of one, on Python floats: the same model, without numpy's overhead."""
+        dt, reach = self.config.control_dt, math.hypot(*self._half)
+        state, time = tuple(float(v) for v in self._x[0]), float(self._time[0])
+        for _ in range(n_steps):
+            state = kinematic_step(*state, speed_ref, steering_ref, self.params, dt, xp=_Scalars)
+            time += dt
+            if not all(math.isfinite(v) for v in state):
+                self._failed[0] = True
+                break
+            x, y, yaw = state[:3]
+            if not self.rays.boxes.clear(self._footprint, x, y, reach) and self._overlapping(np.array([[x, y, yaw]]))[0]:
+                self._crashed[0] = True
+                break
+        self._x[0], self._time[0] = state, time
 
     @property
     def state(self) -> BatchState:

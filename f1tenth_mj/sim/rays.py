@@ -184,6 +184,7 @@ class Boxes:
         # Row len(fixed) is the padding of the cell tables: far away, so that it faces nothing and meets nothing.
         pad = np.array([[1e9, 1e9, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.packed = np.concatenate([self.fixed, pad, self.moving])
+        self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
         for index in self._indexes:
             index.rows = self._with_moving(index.table)
 
@@ -200,6 +201,14 @@ class Boxes:
             self.moving = self._planar(data, ids)
             self._moving_key = key
             self._pack()
+
+    def clear(self, index: _CellIndex, x: float, y: float, reach: float) -> bool:
+        """Whether no box comes within reach of the point (x, y), reach at most the index's: a cheap test on floats."""
+        cell_x = min(max(int((x - index.origin[0]) // index.cell_size), 0), index.shape[0] - 1)
+        cell_y = min(max(int((y - index.origin[1]) // index.cell_size), 0), index.shape[1] - 1)
+        if index.count[cell_x * index.shape[1] + cell_y]:
+            return False
+        return all(math.hypot(x - cx, y - cy) > reach + radius for cx, cy, radius in self._moving_circles)
 
     def cast(self, index: _CellIndex, poses: np.ndarray, beam_angles: np.ndarray, max_range: float) -> np.ndarray:
         """Distances (B, N) along evenly spaced beam_angles (relative to each yaw) from poses (B, 3); misses read max_range.
