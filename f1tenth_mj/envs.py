@@ -19,6 +19,7 @@ from dm_env import specs
 
 from f1tenth_mj import rewards
 from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline
+from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
 from f1tenth_mj.sim import make_simulator
@@ -45,9 +46,10 @@ class Course:
 
 @functools.lru_cache(maxsize=8)
 def load_course(track: str, params: VehicleParams = VehicleParams()) -> Course:
-    """Loads a track by name or map path and plans its lines, once per process."""
+    """Loads a track by name or map path and plans its lines (at the car's plan_grip), once per process."""
     loaded = load_track(track)
-    return Course(loaded, centerline_plan(loaded, params), plan_raceline(loaded, params))
+    limits = SpeedLimits.from_params(params, a_max=params.plan_grip * params.max_lateral_accel)
+    return Course(loaded, centerline_plan(loaded, params, limits=limits), plan_raceline(loaded, params, limits=limits))
 
 
 class RacingPhysics(control.Physics):

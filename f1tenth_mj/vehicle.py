@@ -41,6 +41,9 @@ class VehicleParams:
     """Braking limit (m/s^2)."""
     friction: float = 1.0
     """Tyre-road friction coefficient."""
+    plan_grip: float = 0.6
+    """Fraction of the friction limit the racing plan uses: at 0.8 pure pursuit loses the MuJoCo car on every
+    built-in track, at 0.6 it laps them all (and Porto in 7.7 s; the paper's code planned with mu = 0.523: 7.2 s)."""
     speed_gain: float = 10.0
     """Proportional gain of the speed loop: accel = gain (v_ref - v), clipped (the paper's code)."""
     steering_gain: float = 40.0

@@ -96,11 +96,17 @@ def write_comparison(summaries: list[dict], out_dir, obstacles: bool, track: str
     benchmark = "Benchmark 2 (random obstacles)" if obstacles else "Benchmark 1 (no obstacles)"
     out_dir = Path(out_dir)
     (out_dir / "comparison.md").write_text(to_markdown(rows, f"{benchmark} on {Path(track).stem}"))
-    with open(out_dir / "comparison.csv", "w", newline="") as f:
+    write_csv(rows, out_dir / "comparison.csv")
+    return rows
+
+
+def write_csv(rows: list[dict], path) -> Path:
+    """Writes table rows (dicts with the same keys) as CSV."""
+    with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    return rows
+    return Path(path)
 
 
 def is_paper_track(track: str) -> bool:

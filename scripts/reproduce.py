@@ -1,0 +1,58 @@
+"""Reproduce the paper end to end: train the six reward signals, benchmark them, write the results folder.
+
+    python scripts/reproduce.py --quick --out results/quick                       # minutes, built-in track
+    python scripts/reproduce.py --track ../shared/maps/porto/porto.yaml --out results/porto   # the full protocol
+
+Rerunning after an interruption skips what is finished and continues what is not. The summary JSON is
+printed last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: videos render offscreen
+
+from f1tenth_mj.experiments import Protocol, reproduce  # noqa: E402
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; unset options keep the protocol's (or --quick's) defaults."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--track", help="built-in track name or map YAML (default: oval_small with --quick)")
+    parser.add_argument("--quick", action="store_true", help="small version: one seed, few steps and laps")
+    parser.add_argument("--out", type=Path, required=True, help="results folder")
+    parser.add_argument("--tasks", nargs="+", help="reward signals to train (default: all six)")
+    parser.add_argument("--seeds", type=int, nargs="+", help="training seeds (default 0 1 2)")
+    parser.add_argument("--simulators", nargs="+", help="simulators (default: kinematic mujoco)")
+    parser.add_argument("--steps", type=int, help="training steps per run (default 100000)")
+    parser.add_argument("--laps-no-obstacles", type=int, help="Benchmark 1 episodes per agent (default 10)")
+    parser.add_argument("--laps-obstacles", type=int, help="Benchmark 2 episodes per agent (default 1000)")
+    parser.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    args = parser.parse_args(argv)
+    if args.track is None and not args.quick:
+        parser.error("give --track MAP_OR_NAME, or --quick for the built-in oval_small")
+    return args
+
+
+def main(argv=None) -> dict:
+    """Builds the protocol from the flags and runs it."""
+    args = parse_args(argv)
+    protocol = Protocol.quick(args.track or "oval_small") if args.quick else Protocol(track=args.track)
+    overrides = {name: getattr(args, name) for name in
+                 ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
+                 if getattr(args, name) is not None}
+    protocol = dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
+    summary = reproduce(protocol, args.out)
+    line = {"out": str(args.out), "track": protocol.track, "tables": list(summary["tables"]),
+            "video": summary.get("video", {}).get("file")}
+    print(json.dumps(line))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
