@@ -56,7 +56,7 @@ class Protocol:
     @classmethod
     def quick(cls, track: str = "oval_small") -> "Protocol":
         """A small version that runs in minutes: one seed, few steps, few laps."""
-        return cls(track=track, seeds=(0,), steps=1_500, warmup_steps=500, laps_no_obstacles=2, laps_obstacles=20)
+        return cls(track=track, seeds=(0,), steps=1_000, warmup_steps=300, laps_no_obstacles=2, laps_obstacles=10)
 
     def __post_init__(self):
         unknown = [t for t in self.tasks if t not in suite.ALL_TASKS]
@@ -94,7 +94,8 @@ def train_run(protocol: Protocol, run: Run) -> dict:
         run.task, protocol.track, run.simulator, run.seed)
     config.collector.steps, config.collector.warmup_steps = protocol.steps, protocol.warmup_steps
     config.logging.progress_bar = False
-    config.logging.checkpoint_every = min(config.logging.checkpoint_every, protocol.steps)
+    # Short runs still checkpoint a few times, so an interrupted protocol loses little.
+    config.logging.checkpoint_every = min(config.logging.checkpoint_every, max(1_000, protocol.steps // 5))
     resumable = any(checkpoint.replay_path(run.directory, s).is_file() for s in checkpoint.checkpoint_steps(run.directory))
     if run.directory.exists() and not resumable:
         shutil.rmtree(run.directory)  # interrupted before its first checkpoint: nothing to keep
@@ -297,4 +298,15 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         text += [tables.to_markdown(summary["transfer"], "Sim-to-sim transfer (Benchmark 2)"), ""]
     text += ["Figures: `figures/` (training curves, trajectories with and without obstacles); video: "
              "`best_agent.mp4` (the fastest agent of Benchmark 2).", ""]
+    return "\n".join(text)
+
+
+def readme_tables(summary: dict, out: Path) -> str:
+    """The protocol's benchmark tables with the paper's numbers beside them, for the project README."""
+    text = [f"Made by `scripts/reproduce.py` ({Path(out) / 'README.md'} says how, and what agrees with the paper)."]
+    for name, rows in summary["tables"].items():
+        simulator, bench = name.split("_", 1)
+        obstacles = bench == "benchmark2"
+        title = f"{'Benchmark 2: random obstacles' if obstacles else 'Benchmark 1: no obstacles'}, {simulator} simulator"
+        text += ["", tables.to_markdown(rows, title)]
     return "\n".join(text)

@@ -17,7 +17,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: videos render offscreen
 
-from f1tenth_mj.experiments import Protocol, reproduce  # noqa: E402
+from f1tenth_mj.experiments import Protocol, readme_tables, reproduce  # noqa: E402
+from f1tenth_mj.readme import replace_block  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -33,6 +34,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--laps-no-obstacles", type=int, help="Benchmark 1 episodes per agent (default 10)")
     parser.add_argument("--laps-obstacles", type=int, help="Benchmark 2 episodes per agent (default 1000)")
     parser.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's results block")
     args = parser.parse_args(argv)
     if args.track is None and not args.quick:
         parser.error("give --track MAP_OR_NAME, or --quick for the built-in oval_small")
@@ -48,6 +50,8 @@ def main(argv=None) -> dict:
                  if getattr(args, name) is not None}
     protocol = dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
     summary = reproduce(protocol, args.out)
+    if args.readme:
+        replace_block(args.readme, "results", readme_tables(summary, args.out))
     line = {"out": str(args.out), "track": protocol.track, "tables": list(summary["tables"]),
             "video": summary.get("video", {}).get("file")}
     print(json.dumps(line))
