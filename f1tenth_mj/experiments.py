@@ -105,6 +105,10 @@ def train_run(protocol: Protocol, run: Run) -> dict:
 def train_all(protocol: Protocol, out: Path, log=print) -> None:
     """Trains every run, `protocol.workers` at a time."""
     todo = runs(protocol, out)
+    if protocol.workers == 1:
+        for run in todo:
+            log(f"trained {run.simulator}/{run.task}/seed{run.seed}: {json.dumps(train_run(protocol, run))}")
+        return
     context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no inherited threads
     with concurrent.futures.ProcessPoolExecutor(protocol.workers, context) as pool:
         futures = {pool.submit(train_run, protocol, run): run for run in todo}
