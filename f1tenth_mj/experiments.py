@@ -206,21 +206,21 @@ def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
                                                  f"{', obstacles' if obstacles else ''})")
                 plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
 
-    if set(protocol.simulators) == set(suite.SIMULATORS):
-        episodes, homes = {}, {}
-        for run in trained:
-            agent = str(run.directory)
-            homes[agent] = run.simulator
-            for simulator in suite.SIMULATORS:
-                episodes[(agent, simulator)] = evaluate_agent(
-                    protocol, agent, simulator, True,
-                    out / "eval" / simulator / "benchmark2" / run.task / f"seed{run.seed}"
-                    if simulator == run.simulator else
-                    out / "eval" / "transfer" / f"{run.simulator}_to_{simulator}" / run.task / f"seed{run.seed}")
-        cells = transfer_matrix(episodes, homes)
-        (out / "transfer.md").write_text(tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
-        tables.write_csv(cells, out / "transfer.csv")
-        summary["transfer"] = cells
+    # Every agent also races in the simulators it did not train in: the sim-to-sim transfer.
+    episodes, homes = {}, {}
+    for run in trained:
+        agent = str(run.directory)
+        homes[agent] = run.simulator
+        for simulator in suite.SIMULATORS:
+            episodes[(agent, simulator)] = evaluate_agent(
+                protocol, agent, simulator, True,
+                out / "eval" / simulator / "benchmark2" / run.task / f"seed{run.seed}"
+                if simulator == run.simulator else
+                out / "eval" / "transfer" / f"{run.simulator}_to_{simulator}" / run.task / f"seed{run.seed}")
+    cells = transfer_matrix(episodes, homes)
+    (out / "transfer.md").write_text(tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
+    tables.write_csv(cells, out / "transfer.csv")
+    summary["transfer"] = cells
 
     task = fastest_task(summary["tables"][f"{protocol.simulators[0]}_benchmark2"], protocol.tasks)
     if task is not None:

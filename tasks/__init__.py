@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections.abc  # noqa: F401  (dm_control.utils.containers uses it without importing it)
 
+from f1tenth_mj.sim import SIMULATORS
 from tasks import cth, distance, min_steering, no_racing
 
 _MODULES = (no_racing, distance, cth, min_steering)
@@ -17,10 +18,6 @@ _TASKS = {name: factory for module in _MODULES for name, factory in module.SUITE
 
 ALL_TASKS = tuple(_TASKS)
 """Names of every registered task."""
-
-SIMULATORS = ("mujoco", "kinematic")
-"""Simulators a task runs in."""
-
 
 def tagged(tag: str) -> tuple[str, ...]:
     """Names of the tasks that carry a tag (e.g. "centerline", "mincurve", "position", "velocity", "action")."""

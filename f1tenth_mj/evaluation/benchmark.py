@@ -15,17 +15,13 @@ import numpy as np
 
 from f1tenth_mj.envs import Course, load_course
 from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
-from f1tenth_mj.sim import make_simulator
+from f1tenth_mj.sim import SIMULATORS, make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
 from f1tenth_mj.sim.obstacles import sample_obstacles
 from f1tenth_mj.vehicle import VehicleParams
 
 OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
 """How an episode ends; exactly one per episode."""
-
-SIMULATORS = ("mujoco", "kinematic")
-"""Simulators an evaluation runs in."""
-
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
