@@ -1,19 +1,25 @@
-"""Pure pursuit and Follow-the-Gap: their geometry, and closed loops in the kinematic simulator."""
+"""Pure pursuit and Follow-the-Gap: their geometry, and closed loops in both simulators."""
 
 import numpy as np
 import pytest
 
 from conftest import REAL_MAPS
+from f1tenth_mj.evaluation import benchmark
 from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.plan.raceline import Raceline, plan_raceline
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
+from f1tenth_mj.sim import make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState
-from f1tenth_mj.sim.kinematic import KinematicSim
 from f1tenth_mj.track import load_track
 from f1tenth_mj.vehicle import VehicleParams
 
 PARAMS = VehicleParams()
+# The MuJoCo car's tyres slip and its load shifts: at the kinematic plan's full friction-limited speed it spins
+# out in the tightest corners (slip angles past 1 rad on oval_small, porto and long_circuit), at 0.8 of it the
+# slip angle stays below 0.15 rad on every test track.
+MUJOCO_SPEED_SCALE = 0.8
+TRACKS = {name: name for name in ("oval_small", "hairpins", "long_circuit")} | {"porto": str(REAL_MAPS["porto"])}
 
 
 def _state(pose=(0.0, 0.0, 0.0), ranges=None) -> SimState:
@@ -47,20 +53,30 @@ def test_pure_pursuit_steers_on_the_arc_to_the_look_ahead_point():
 
 def _drive(sim, planner, every: int, laps: int, time_limit: float):
     state = sim.reset()
-    while state.laps < laps and not state.crashed and state.time < time_limit:
+    while state.laps < laps and not (state.crashed or state.physics_failure) and state.time < time_limit:
         state = sim.step(*planner(state), n_steps=every)
     return state
 
 
-@pytest.mark.parametrize("map_or_name", ["oval_small", REAL_MAPS["porto"]])
-def test_pure_pursuit_drives_clean_laps_near_the_planned_time(map_or_name):
-    track = load_track(map_or_name)
-    raceline = plan_raceline(track, PARAMS)
-    follower = PurePursuit(raceline, PARAMS.wheelbase, lookahead=1.0, max_steering=PARAMS.max_steering)
-    state = _drive(KinematicSim(track, PARAMS), follower, every=1, laps=2, time_limit=3 * raceline.lap_time)
-    assert not state.crashed and state.laps == 2
-    # The second lap starts at speed, as the plan's closed profile does.
-    assert state.lap_times[1] == pytest.approx(raceline.lap_time, rel=0.10)
+@pytest.fixture(scope="module", params=list(TRACKS))
+def planned(request):
+    """(track, racing line) of each test track, planned once for the module."""
+    track = load_track(TRACKS[request.param])
+    return track, plan_raceline(track, PARAMS)
+
+
+@pytest.mark.parametrize("simulator", ["kinematic", "mujoco"])
+def test_pure_pursuit_drives_clean_laps_near_the_planned_time(planned, simulator):
+    track, raceline = planned
+    scale = MUJOCO_SPEED_SCALE if simulator == "mujoco" else 1.0
+    follower = PurePursuit(raceline, PARAMS.wheelbase, lookahead=1.0, speed_scale=scale,
+                           max_steering=PARAMS.max_steering)
+    sim = make_simulator(simulator, track, PARAMS)
+    state = _drive(sim, follower, every=1, laps=2, time_limit=3 * raceline.lap_time / scale)
+    assert not state.crashed and not state.physics_failure and state.laps == 2
+    if simulator == "kinematic":
+        # The second lap starts at speed, as the plan's closed profile does.
+        assert state.lap_times[1] == pytest.approx(raceline.lap_time, rel=0.10)
 
 
 def test_follow_the_gap_steers_into_the_widest_gap():
@@ -74,19 +90,39 @@ def test_follow_the_gap_steers_into_the_widest_gap():
     assert planner(_state(ranges=ranges[::-1]))[1] == pytest.approx(-steering)
     # Open road ahead: straight on, fast; walls all round: slow.
     open_road = np.array([1.0, 1.5, 3.0, 4.0, 4.0, 4.0, 3.0, 1.5, 1.0])
-    for aim in ("middle", "deepest"):
-        speed, steering = FollowTheGap(config, PARAMS, aim=aim)(_state(ranges=open_road))
-        assert steering == 0.0 and speed > 5.0
+    speed, steering = planner(_state(ranges=open_road))
+    assert steering == 0.0 and speed > 5.0
     assert planner(_state(ranges=np.full(9, 0.5)))[0] < 2.0
     with pytest.raises(ValueError, match="ranges"):
         planner(_state(ranges=np.ones(4)))
-    with pytest.raises(ValueError, match="aim"):
-        FollowTheGap(config, PARAMS, aim="widest")
+    with pytest.raises(ValueError, match="smoothing"):
+        FollowTheGap(config, PARAMS, smoothing=1.0)
 
 
-def test_follow_the_gap_laps_the_small_track():
+def test_follow_the_gap_passes_an_obstacle_on_the_free_side():
+    config = SimConfig(num_beams=9, fov=np.pi)
+    planner = FollowTheGap(config, PARAMS)
+    # A corridor with a post 2 m ahead, a little left of centre: the ±22.5 degree beams see the walls far off,
+    # the centre beam the post. The wider side is the right.
+    ranges = np.array([0.75, 0.98, 1.96, 4.0, 2.0, 4.0, 1.7, 0.85, 0.65])
+    free = planner.free_distances(planner.obstacle_points(ranges))
+    assert free[np.abs(planner.headings) < 0.05].max() < 2.0  # the post's bubble blocks straight ahead
+    speed, steering = planner(_state(ranges=ranges))
+    assert steering < 0
+    # Straight ahead is blocked within 2 m: no faster than stopping there allows.
+    assert speed < np.sqrt(2 * planner.brake_share * PARAMS.max_decel * 2.0)
+
+
+def test_follow_the_gap_laps_the_small_track_with_more_beams():
+    config = SimConfig(num_beams=61)
     track = load_track("oval_small")
-    config = SimConfig()
-    state = _drive(KinematicSim(track, PARAMS, config), FollowTheGap(config, PARAMS),
+    state = _drive(make_simulator("kinematic", track, PARAMS, config), FollowTheGap(config, PARAMS),
                    every=config.planner_every, laps=1, time_limit=40.0)
     assert not state.crashed and state.laps == 1
+
+
+def test_follow_the_gap_completes_most_laps_with_obstacles_on_the_small_track():
+    setup = benchmark.Setup("follow_the_gap", "oval_small", "kinematic", obstacles=True, seed=0)
+    episodes = benchmark.evaluate(setup, laps=20, workers=1)
+    assert all(e.num_obstacles >= 3 for e in episodes)
+    assert sum(e.outcome == "completed" for e in episodes) >= 14

@@ -1,4 +1,4 @@
-"""Follow-the-Gap (Sezer and Gokasan 2012) on the range readings alone."""
+"""Follow-the-Gap (Sezer and Gokasan 2012) on the range readings alone, made to work with a sparse scan."""
 
 from __future__ import annotations
 
@@ -9,76 +9,125 @@ import numpy as np
 from f1tenth_mj.sim.base import SimConfig, SimState
 from f1tenth_mj.vehicle import VehicleParams
 
-AIMS = ("middle", "deepest")
-"""Where in the widest gap the planner aims: its middle beam, or its farthest reading."""
+RESOLUTION = math.radians(1.0)
+"""Spacing of the candidate headings the gaps are found among (rad)."""
+WALL_SPACING = 0.05
+"""Largest spacing of the points put on a wall between two neighbouring hits (m)."""
 
 
 class FollowTheGap:
-    """Bubble the nearest obstacle, find the widest run of free beams, steer along the arc to its best point.
+    """Bubble every obstacle point by the car's half width, find the widest run of free headings, aim at its deepest.
 
-    A beam is free when it reads farther than `free_distance` and lies outside the safety bubble of radius
-    `bubble_radius` around the nearest reading. The steering points the wheels at the aim; the speed is the one that can still stop within the free distance ahead of the aim (at `brake_share` of the
-    car's braking) and that keeps the arc's lateral acceleration within the friction limit.
+    The obstacle points are the beams' hits, and the walls between neighbouring hits too close together for
+    the car to pass between them (with the paper's 10 beams over 180 degrees the beams lie 20 degrees apart, so
+    most of a wall is never hit). Sezer's safety bubble, of radius half the car's width plus `clearance`, goes
+    round every point, not only the nearest (as the disparity extender does), since a sparse scan may hit each
+    obstacle once. A heading's free distance is how far a ray from the car runs before entering a bubble;
+    the gaps are the runs of headings free farther than `free_distance` (the deepest headings when none is),
+    the widest gap wins and the car aims at its farthest heading, of equally far ones the middle: the farthest
+    free heading points along the track.
+
+    The steering is pure pursuit's arc to the point `lookahead` metres along the aim, blended with the current
+    steering angle by `smoothing` (a 10 Hz decision on 20-degree beams jitters). The speed is the one that
+    still stops within the clear distance straight ahead at `brake_share` of the car's braking, where each
+    beam stands for its whole sector (whatever it hit may lie anywhere in it, so nothing slips between two
+    beams), and that holds the arc within `grip` of the friction limit, v^2 tan|delta| / L <= grip mu g (the
+    MuJoCo car's tyres slide well before the kinematic model's limit: at the full limit it spins out).
     """
 
-    def __init__(self, config: SimConfig, params: VehicleParams | None = None, bubble_radius: float = 0.4,
-                 free_distance: float = 1.5, aim: str = "middle", brake_share: float = 0.5,
-                 stop_margin: float = 0.3, min_speed: float = 1.0):
-        if aim not in AIMS:
-            raise ValueError(f"aim must be one of {AIMS}, got {aim!r}")
-        for name, value in (("bubble_radius", bubble_radius), ("free_distance", free_distance),
-                            ("brake_share", brake_share), ("min_speed", min_speed)):
+    def __init__(self, config: SimConfig, params: VehicleParams | None = None, clearance: float = 0.1,
+                 free_distance: float = 1.5, lookahead: float = 1.0, smoothing: float = 0.3,
+                 brake_share: float = 0.5, grip: float = 0.6, stop_margin: float = 0.3, min_speed: float = 1.0):
+        for name, value in (("clearance", clearance), ("free_distance", free_distance), ("lookahead", lookahead),
+                            ("brake_share", brake_share), ("grip", grip), ("min_speed", min_speed)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
+        if not 0 < grip <= 1:
+            raise ValueError(f"grip must be in (0, 1], got {grip!r}")
+        if not 0 <= smoothing < 1:
+            raise ValueError(f"smoothing must be in [0, 1), got {smoothing!r}")
         if not 0 <= stop_margin < config.max_range:
             raise ValueError(f"stop_margin must be in [0, max_range={config.max_range}), got {stop_margin!r}")
         self.config = config
         self.params = params or VehicleParams()
-        self.angles = config.beam_angles
-        self.bubble_radius = bubble_radius
+        self.radius = self.params.width / 2 + clearance
+        self.passage = 2 * self.radius
         self.free_distance = free_distance
-        self.aim = aim
+        self.lookahead = lookahead
+        self.smoothing = smoothing
         self.brake_share = brake_share
+        self.grip = grip
         self.stop_margin = stop_margin
         self.min_speed = min(min_speed, self.params.max_speed)
+        angles = config.beam_angles
+        self.directions = np.c_[np.cos(angles), np.sin(angles)]
+        self.headings = np.linspace(-config.fov / 2, config.fov / 2, max(round(config.fov / RESOLUTION), 1) + 1)
+        self._units = np.c_[np.cos(self.headings), np.sin(self.headings)]
+        # Half a beam's sector: half the spacing (the whole field of view for a single beam).
+        half_sector = config.fov / (2 * (config.num_beams - 1)) if config.num_beams > 1 else config.fov / 2
+        self._beside_ahead = np.abs(angles) - half_sector  # angle from straight ahead to each sector's edge
 
     def __call__(self, state: SimState) -> tuple[float, float]:
-        """(speed_ref, steering_ref) from the state's range readings."""
+        """(speed_ref, steering_ref) from the state's range readings (and its current steering angle)."""
         ranges = np.clip(np.nan_to_num(np.asarray(state.ranges, dtype=float), nan=0.0), 0.0, self.config.max_range)
-        if ranges.shape != self.angles.shape:
-            raise ValueError(f"expected {len(self.angles)} ranges, got shape {ranges.shape}")
-        target = self._target(ranges)
-        angle, distance = float(self.angles[target]), float(ranges[target])
-        # Steer straight at the gap (Sezer's heading to the gap centre): an arc to a far point would bulge
-        # outwards, into the outer wall of a bend.
-        steering = min(max(angle, -self.params.max_steering), self.params.max_steering)
-        return self._speed(distance, steering), steering
+        if ranges.shape != (len(self.directions),):
+            raise ValueError(f"expected {len(self.directions)} ranges, got shape {ranges.shape}")
+        free = self.free_distances(self.obstacle_points(ranges))
+        aim = float(self.headings[self._target(free)])
+        params = self.params
+        goal = max(min(self.lookahead, float(free.max())), 1e-6)
+        steering = math.atan2(2.0 * params.wheelbase * math.sin(aim), goal)
+        steering = self.smoothing * float(state.steering) + (1.0 - self.smoothing) * steering
+        steering = min(max(steering, -params.max_steering), params.max_steering)
+        return self._speed(self.clear_ahead(ranges), steering), steering
 
-    def _target(self, ranges: np.ndarray) -> int:
-        """Index of the beam to aim at: the best beam of the widest free gap (the farthest beam if none)."""
-        nearest = int(np.argmin(ranges))
-        # The bubble covers the beams whose directions pass within bubble_radius of the nearest reading.
-        half_angle = math.asin(min(1.0, self.bubble_radius / max(float(ranges[nearest]), 1e-6)))
-        bubble = np.abs(self.angles - self.angles[nearest]) <= half_angle
-        free = (ranges > self.free_distance) & ~bubble
-        if not free.any():
-            return int(np.argmax(ranges))
-        # Runs of consecutive free beams: starts and ends from the edges of the padded mask.
-        edges = np.diff(np.concatenate([[0], free.astype(int), [0]]))
+    def obstacle_points(self, ranges: np.ndarray) -> np.ndarray:
+        """Points (M, 2) in the car frame: the hits, and walls sampled between neighbouring hits the car cannot pass between."""
+        hit = ranges < self.config.max_range
+        hits = ranges[:, None] * self.directions
+        chords = np.linalg.norm(np.diff(hits, axis=0), axis=1)
+        walled = hit[:-1] & hit[1:] & (chords < self.passage)
+        if not walled.any():
+            return hits[hit]
+        samples = int(math.ceil(chords[walled].max() / WALL_SPACING)) + 1
+        share = np.linspace(0.0, 1.0, samples)[None, :, None]
+        start, end = hits[:-1][walled][:, None], hits[1:][walled][:, None]
+        return np.concatenate([hits[hit], (start + share * (end - start)).reshape(-1, 2)])
+
+    def free_distances(self, points: np.ndarray) -> np.ndarray:
+        """How far (m) a ray along each heading runs before it enters the bubble round a point (at most max_range)."""
+        free = np.full(len(self.headings), self.config.max_range)
+        if len(points) == 0:
+            return free
+        along = self._units @ points.T  # (headings, points): each point's distance along each ray
+        across_sq = (points**2).sum(axis=1)[None, :] - along**2
+        inside = np.sqrt(np.maximum(self.radius**2 - across_sq, 0.0))
+        entry = np.where((across_sq < self.radius**2) & (along > 0), along - inside, np.inf)
+        return np.clip(entry.min(axis=1, initial=np.inf), 0.0, free)
+
+    def clear_ahead(self, ranges: np.ndarray) -> float:
+        """Distance (m) clear straight ahead: the nearest reading whose sector, widened by the bubble, covers it."""
+        bubble = np.arcsin(np.minimum(1.0, self.radius / np.maximum(ranges, 1e-6)))
+        covering = self._beside_ahead <= bubble
+        return float(ranges[covering].min(initial=self.config.max_range))
+
+    def _target(self, free: np.ndarray) -> int:
+        """Index of the heading to aim at: the farthest heading of the widest free gap."""
+        open_ = free >= min(self.free_distance, float(free.max()))
+        # Runs of consecutive open headings: starts and ends from the edges of the padded mask.
+        edges = np.diff(np.concatenate([[0], open_.astype(int), [0]]))
         starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
         widest = int(np.argmax(ends - starts))
         start, end = starts[widest], ends[widest]
         middle = (start + end - 1) / 2
-        if self.aim == "middle":
-            return int(round(middle))
-        # The farthest reading; of equally far ones (misses read max_range), the one nearest the middle.
-        deepest = start + np.flatnonzero(ranges[start:end] >= ranges[start:end].max() - 1e-9)
-        return int(deepest[np.argmin(np.abs(deepest - middle))])
+        deepest = start + np.flatnonzero(free[start:end] >= free[start:end].max() - 1e-9)
+        # Nearest the middle; of two as near, the one nearer straight ahead (so mirrored scans mirror the aim).
+        return int(deepest[np.lexsort((np.abs(self.headings[deepest]), np.abs(deepest - middle)))[0]])
 
     def _speed(self, distance: float, steering: float) -> float:
-        """Fastest speed that stops within the free distance and holds the arc within the friction limit."""
+        """Fastest speed that stops within the distance and holds the arc within the friction limit."""
         params = self.params
         stopping = math.sqrt(2.0 * self.brake_share * params.max_decel * max(distance - self.stop_margin, 0.0))
         curvature = abs(math.tan(steering)) / params.wheelbase
-        cornering = math.sqrt(params.max_lateral_accel / curvature) if curvature > 1e-9 else math.inf
+        cornering = math.sqrt(self.grip * params.max_lateral_accel / curvature) if curvature > 1e-9 else math.inf
         return max(self.min_speed, min(params.max_speed, stopping, cornering))
