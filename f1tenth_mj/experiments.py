@@ -222,7 +222,7 @@ def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
     tables.write_csv(cells, out / "transfer.csv")
     summary["transfer"] = cells
 
-    task = fastest_task(summary["tables"][f"{protocol.simulators[0]}_benchmark2"], protocol.tasks)
+    task = best_task(summary["tables"][f"{protocol.simulators[0]}_benchmark2"], protocol.tasks)
     if task is not None:
         from f1tenth_mj.render import render_episode  # needs a GL context: imported only to make the video
 
@@ -243,6 +243,16 @@ def fastest_task(rows: list[dict], task_names) -> str | None:
     if not candidates:
         return None
     return by_name[min(candidates, key=lambda r: r["Avg. time (s)"])["Vehicle/Reward Name"]]
+
+
+def best_task(rows: list[dict], task_names) -> str | None:
+    """The task that completes the most laps, the faster one of equals: the one worth a video."""
+    by_name = {tables.row_name(t): t for t in task_names}
+    candidates = [r for r in rows if r["Vehicle/Reward Name"] in by_name and r["Avg. time (s)"] is not None]
+    if not candidates:
+        return None
+    best = min(candidates, key=lambda r: (-(r["% Complete"] or 0), r["Avg. time (s)"]))
+    return by_name[best["Vehicle/Reward Name"]]
 
 
 def _verdict(ours: bool, paper: bool | None) -> str:
@@ -296,12 +306,12 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
     for name, rows in summary["tables"].items():
         simulator, bench = name.split("_", 1)
         obstacles = bench == "benchmark2"
-        text += [tables.to_markdown(rows, f"{bench.capitalize()} ({simulator})"), ""]
+        text += [tables.to_markdown(rows, f"Benchmark {bench[-1]} ({simulator} simulator)"), ""]
         text += ["What the numbers say:", "", *_findings(rows, protocol.tasks, obstacles, paper), ""]
     if "transfer" in summary:
         text += [tables.to_markdown(summary["transfer"], "Sim-to-sim transfer (Benchmark 2)"), ""]
     text += ["Figures: `figures/` (training curves, trajectories with and without obstacles); video: "
-             "`best_agent.mp4` (the fastest agent of Benchmark 2).", ""]
+             "`best_agent.mp4` (the agent of Benchmark 2 that completes the most laps).", ""]
     return "\n".join(text)
 
 

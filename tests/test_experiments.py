@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from f1tenth_mj.experiments import Protocol, fastest_task, reproduce, runs
+from f1tenth_mj.experiments import Protocol, best_task, fastest_task, reproduce, runs
 from f1tenth_mj.readme import replace_block
 
 
@@ -66,3 +66,12 @@ def test_readme_block_is_replaced_and_a_missing_block_is_an_error(tmp_path):
     assert readme.read_text() == "top\n<!-- results:begin -->\nnew table\n<!-- results:end -->\nbottom\n"
     with pytest.raises(ValueError, match="no '<!-- bench:begin -->'"):
         replace_block(readme, "bench", "x")
+
+
+def test_best_task_completes_the_most_laps():
+    rows = [
+        {"Vehicle/Reward Name": "CTH (min. curve line)", "Avg. time (s)": 8.0, "% Complete": 16.0},
+        {"Vehicle/Reward Name": "No Racing Reward", "Avg. time (s)": 11.0, "% Complete": 10.0},
+        {"Vehicle/Reward Name": "Minimum steering", "Avg. time (s)": 7.0, "% Complete": 16.0},
+    ]
+    assert best_task(rows, ("cth_mincurve", "no_racing", "min_steering")) == "min_steering"

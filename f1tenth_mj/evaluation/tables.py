@@ -80,7 +80,7 @@ def comparison_rows(summaries: list[dict], obstacles: bool, paper: bool) -> list
 def to_markdown(rows: list[dict], title: str = "") -> str:
     """A GitHub Markdown table; missing values print as a dash."""
     header = list(rows[0])
-    cell = lambda v: "-" if v is None else str(v)  # noqa: E731
+    cell = lambda v: "-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
     lines = [f"**{title}**", ""] if title else []
     lines += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(cell(row[k]) for k in header) + " |" for row in rows]
