@@ -91,7 +91,7 @@ def test_follow_the_gap_steers_into_the_widest_gap():
     # Open road ahead: straight on, fast; walls all round: slow.
     open_road = np.array([1.0, 1.5, 3.0, 4.0, 4.0, 4.0, 3.0, 1.5, 1.0])
     speed, steering = planner(_state(ranges=open_road))
-    assert steering == 0.0 and speed > 5.0
+    assert steering == 0.0 and speed > 4.5
     assert planner(_state(ranges=np.full(9, 0.5)))[0] < 2.0
     with pytest.raises(ValueError, match="ranges"):
         planner(_state(ranges=np.ones(4)))
@@ -121,8 +121,10 @@ def test_follow_the_gap_laps_the_small_track_with_more_beams():
     assert not state.crashed and state.laps == 1
 
 
-def test_follow_the_gap_completes_most_laps_with_obstacles_on_the_small_track():
-    setup = benchmark.Setup("follow_the_gap", "oval_small", "kinematic", obstacles=True, seed=0)
+@pytest.mark.parametrize("simulator", ["kinematic", "mujoco"])
+def test_follow_the_gap_completes_most_laps_with_obstacles_on_the_small_track(simulator):
+    # 3-4 obstacles of 0.6 m on a 1.5 m wide track; the paper's Follow-the-Gap completes 84 % on Porto.
+    setup = benchmark.Setup("follow_the_gap", "oval_small", simulator, obstacles=True, seed=0)
     episodes = benchmark.evaluate(setup, laps=20, workers=1)
     assert all(e.num_obstacles >= 3 for e in episodes)
     assert sum(e.outcome == "completed" for e in episodes) >= 14

@@ -37,7 +37,7 @@ class FollowTheGap:
 
     def __init__(self, config: SimConfig, params: VehicleParams | None = None, clearance: float = 0.1,
                  free_distance: float = 1.5, lookahead: float = 1.0, smoothing: float = 0.3,
-                 brake_share: float = 0.5, grip: float = 0.6, stop_margin: float = 0.3, min_speed: float = 1.0):
+                 brake_share: float = 0.35, grip: float = 0.6, stop_margin: float = 0.3, min_speed: float = 1.0):
         for name, value in (("clearance", clearance), ("free_distance", free_distance), ("lookahead", lookahead),
                             ("brake_share", brake_share), ("grip", grip), ("min_speed", min_speed)):
             if not (math.isfinite(value) and value > 0):
