@@ -6,7 +6,8 @@ import pytest
 from conftest import REAL_MAPS
 from f1tenth_mj.evaluation import benchmark
 from f1tenth_mj.line import ClosedLine
-from f1tenth_mj.plan.raceline import Raceline, plan_raceline
+from f1tenth_mj.envs import load_course
+from f1tenth_mj.plan.raceline import Raceline
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
 from f1tenth_mj.sim import make_simulator
@@ -15,10 +16,6 @@ from f1tenth_mj.track import load_track
 from f1tenth_mj.vehicle import VehicleParams
 
 PARAMS = VehicleParams()
-# The MuJoCo car's tyres slip and its load shifts: at the kinematic plan's full friction-limited speed it spins
-# out in the tightest corners (slip angles past 1 rad on oval_small, porto and long_circuit), at 0.8 of it the
-# slip angle stays below 0.15 rad on every test track.
-MUJOCO_SPEED_SCALE = 0.8
 TRACKS = {name: name for name in ("oval_small", "hairpins", "long_circuit")} | {"porto": str(REAL_MAPS["porto"])}
 
 
@@ -58,21 +55,15 @@ def _drive(sim, planner, every: int, laps: int, time_limit: float):
     return state
 
 
-@pytest.fixture(scope="module", params=list(TRACKS))
-def planned(request):
-    """(track, racing line) of each test track, planned once for the module."""
-    track = load_track(TRACKS[request.param])
-    return track, plan_raceline(track, PARAMS)
-
-
+@pytest.mark.parametrize("track", list(TRACKS))
 @pytest.mark.parametrize("simulator", ["kinematic", "mujoco"])
-def test_pure_pursuit_drives_clean_laps_near_the_planned_time(planned, simulator):
-    track, raceline = planned
-    scale = MUJOCO_SPEED_SCALE if simulator == "mujoco" else 1.0
-    follower = PurePursuit(raceline, PARAMS.wheelbase, lookahead=1.0, speed_scale=scale,
-                           max_steering=PARAMS.max_steering)
-    sim = make_simulator(simulator, track, PARAMS)
-    state = _drive(sim, follower, every=1, laps=2, time_limit=3 * raceline.lap_time / scale)
+def test_pure_pursuit_drives_clean_laps_near_the_planned_time(track, simulator):
+    # The benchmarks' course (racing line planned at the car's plan_grip), followed at the planner rate.
+    course = load_course(TRACKS[track], PARAMS)
+    raceline = course.mincurve
+    follower = PurePursuit(raceline, PARAMS.wheelbase, lookahead=1.0, max_steering=PARAMS.max_steering)
+    sim = make_simulator(simulator, course.track, PARAMS)
+    state = _drive(sim, follower, every=sim.config.planner_every, laps=2, time_limit=3 * raceline.lap_time)
     assert not state.crashed and not state.physics_failure and state.laps == 2
     if simulator == "kinematic":
         # The second lap starts at speed, as the plan's closed profile does.

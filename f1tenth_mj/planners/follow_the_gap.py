@@ -31,19 +31,17 @@ class FollowTheGap:
     steering angle by `smoothing` (a 10 Hz decision on 20-degree beams jitters). The speed is the one that
     still stops within the clear distance straight ahead at `brake_share` of the car's braking, where each
     beam stands for its whole sector (whatever it hit may lie anywhere in it, so nothing slips between two
-    beams), and that holds the arc within `grip` of the friction limit, v^2 tan|delta| / L <= grip mu g (the
-    MuJoCo car's tyres slide well before the kinematic model's limit: at the full limit it spins out).
+    beams), and that holds the arc within the plan's share of the friction limit, v^2 tan|delta| / L <=
+    plan_grip mu g (the MuJoCo car's tyres slide well before the kinematic model's limit).
     """
 
     def __init__(self, config: SimConfig, params: VehicleParams | None = None, clearance: float = 0.1,
                  free_distance: float = 1.5, lookahead: float = 1.0, smoothing: float = 0.3,
-                 brake_share: float = 0.35, grip: float = 0.6, stop_margin: float = 0.3, min_speed: float = 1.0):
+                 brake_share: float = 0.35, stop_margin: float = 0.3, min_speed: float = 1.0):
         for name, value in (("clearance", clearance), ("free_distance", free_distance), ("lookahead", lookahead),
-                            ("brake_share", brake_share), ("grip", grip), ("min_speed", min_speed)):
+                            ("brake_share", brake_share), ("min_speed", min_speed)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
-        if not 0 < grip <= 1:
-            raise ValueError(f"grip must be in (0, 1], got {grip!r}")
         if not 0 <= smoothing < 1:
             raise ValueError(f"smoothing must be in [0, 1), got {smoothing!r}")
         if not 0 <= stop_margin < config.max_range:
@@ -56,7 +54,6 @@ class FollowTheGap:
         self.lookahead = lookahead
         self.smoothing = smoothing
         self.brake_share = brake_share
-        self.grip = grip
         self.stop_margin = stop_margin
         self.min_speed = min(min_speed, self.params.max_speed)
         angles = config.beam_angles
@@ -129,5 +126,5 @@ class FollowTheGap:
         params = self.params
         stopping = math.sqrt(2.0 * self.brake_share * params.max_decel * max(distance - self.stop_margin, 0.0))
         curvature = abs(math.tan(steering)) / params.wheelbase
-        cornering = math.sqrt(self.grip * params.max_lateral_accel / curvature) if curvature > 1e-9 else math.inf
+        cornering = math.sqrt(params.plan_grip * params.max_lateral_accel / curvature) if curvature > 1e-9 else math.inf
         return max(self.min_speed, min(params.max_speed, stopping, cornering))
