@@ -25,7 +25,9 @@ class FollowTheGap:
     obstacle once. A heading's free distance is how far a ray from the car runs before entering a bubble;
     the gaps are the runs of headings free farther than `free_distance` (the deepest headings when none is),
     the widest gap wins and the car aims at its farthest heading, of equally far ones the middle: the farthest
-    free heading points along the track.
+    free heading points along the track. The headings reach at most `max_aim` either side of the nose: one
+    farther off (seen through the inside of a wide hairpin) the car cannot turn to before it meets what
+    blocks the nearer ones (at its tightest radius, 0.78 m, a 60-degree turn takes 0.8 m).
 
     The steering is pure pursuit's arc to the point `lookahead` metres along the aim, blended with the current
     steering angle by `smoothing` (a 10 Hz decision on 20-degree beams jitters). The speed is the one that
@@ -37,9 +39,10 @@ class FollowTheGap:
 
     def __init__(self, config: SimConfig, params: VehicleParams | None = None, clearance: float = 0.1,
                  free_distance: float = 1.5, lookahead: float = 1.0, smoothing: float = 0.3,
-                 brake_share: float = 0.35, stop_margin: float = 0.3, min_speed: float = 1.0):
+                 brake_share: float = 0.35, max_aim: float = math.radians(60.0), stop_margin: float = 0.3,
+                 min_speed: float = 1.0):
         for name, value in (("clearance", clearance), ("free_distance", free_distance), ("lookahead", lookahead),
-                            ("brake_share", brake_share), ("min_speed", min_speed)):
+                            ("brake_share", brake_share), ("max_aim", max_aim), ("min_speed", min_speed)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
         if not 0 <= smoothing < 1:
@@ -58,7 +61,8 @@ class FollowTheGap:
         self.min_speed = min(min_speed, self.params.max_speed)
         angles = config.beam_angles
         self.directions = np.c_[np.cos(angles), np.sin(angles)]
-        self.headings = np.linspace(-config.fov / 2, config.fov / 2, max(round(config.fov / RESOLUTION), 1) + 1)
+        reach = min(config.fov / 2, max_aim)
+        self.headings = np.linspace(-reach, reach, max(round(2 * reach / RESOLUTION), 1) + 1)
         self._units = np.c_[np.cos(self.headings), np.sin(self.headings)]
         # Half a beam's sector: half the spacing (the whole field of view for a single beam).
         half_sector = config.fov / (2 * (config.num_beams - 1)) if config.num_beams > 1 else config.fov / 2
