@@ -104,9 +104,11 @@ class FrameRenderer:
         names = ("chase", "top") if camera == "both" else (camera,)
         self.cameras = [camera_id(model, name) for name in names]
         self.renderer = make_renderer(model, width, height)
-        # The visual wall mesh and car meshes only: the collision boxes would draw every wall twice.
+        # The visual wall mesh, the car's visuals and the obstacles (group 4, hidden by MuJoCo's default): the
+        # collision boxes would draw every wall twice.
         self.option = mujoco.MjvOption()
         self.option.geomgroup[1] = self.option.geomgroup[3] = 0
+        self.option.geomgroup[4] = 1
         self.config = config
         self.line = None
         if raceline_xy is not None:
