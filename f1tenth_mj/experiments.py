@@ -317,7 +317,11 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
 
 def readme_tables(summary: dict, out: Path) -> str:
     """The protocol's benchmark tables with the paper's numbers beside them, for the project README."""
-    text = [f"Made by `scripts/reproduce.py` ({Path(out) / 'README.md'} says how, and what agrees with the paper)."]
+    protocol = json.loads((Path(out) / "protocol.json").read_text())
+    text = [f"Made by `scripts/reproduce.py` ({Path(out) / 'README.md'} says how, and what agrees with the paper), "
+            f"with seeds {protocol['seeds']}, {protocol['steps']} training steps per run (the paper: 100000), "
+            f"{protocol['laps_no_obstacles']} laps of Benchmark 1 and {protocol['laps_obstacles']} of Benchmark 2 "
+            "(the paper: 1000) per agent."]
     for name, rows in summary["tables"].items():
         simulator, bench = name.split("_", 1)
         obstacles = bench == "benchmark2"
