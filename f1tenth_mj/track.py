@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.maps import MapError, MapSpec, load_map
+from f1tenth_mj.numeric_csv import read_number_table
 
 CSV_HEADER = "x_m, y_m, w_tr_right_m, w_tr_left_m"
 """Header of the race-track database center-line CSV (written after '# ')."""
@@ -141,18 +142,7 @@ def load_track(map_or_name, **kw) -> Track:
 
 def read_centerline_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(xy (M, 2), w_right (M,), w_left (M,)) from a race-track database CSV, with or without its header."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: center-line file not found")
-    try:
-        rows = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
-    except ValueError as error:
-        raise ValueError(f"{path}: not a center-line CSV of numbers ({error})") from None
-    if rows.shape[1] != 4:
-        raise ValueError(f"{path}: expected 4 columns (x_m, y_m, w_tr_right_m, w_tr_left_m), "
-                         f"got {rows.shape[1]}")
-    if not np.all(np.isfinite(rows)):
-        raise ValueError(f"{path}: center line holds NaN or infinite values")
+    rows = read_number_table(path, ",", "x_m, y_m, w_tr_right_m, w_tr_left_m", "center-line")
     if np.any(rows[:, 2:] <= 0):
         raise ValueError(f"{path}: track widths must be positive")
     return rows[:, :2], rows[:, 2], rows[:, 3]

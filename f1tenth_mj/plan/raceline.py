@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from f1tenth_mj.line import ClosedLine
+from f1tenth_mj.numeric_csv import read_number_table
 from f1tenth_mj.plan.mincurv import QP_SPACING, min_curvature_line
 from f1tenth_mj.plan.speed import SpeedLimits, lap_time, speed_profile
 from f1tenth_mj.vehicle import VehicleParams
@@ -68,17 +69,9 @@ class Raceline:
     @classmethod
     def read_csv(cls, path) -> "Raceline":
         """A raceline from a TUM raceline CSV; heading and curvature are recomputed from the points."""
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"{path}: raceline file not found")
-        try:
-            rows = np.loadtxt(path, delimiter=";", comments="#", ndmin=2)
-        except ValueError as error:
-            raise ValueError(f"{path}: not a semicolon-separated raceline CSV of numbers ({error})") from None
-        if rows.shape[1] != 7:
-            raise ValueError(f"{path}: expected 7 columns ({CSV_HEADER}), got {rows.shape[1]}")
-        if not np.all(np.isfinite(rows)) or np.any(np.diff(rows[:, 0]) <= 0):
-            raise ValueError(f"{path}: s must increase and all values must be finite")
+        rows = read_number_table(path, ";", CSV_HEADER, "raceline")
+        if np.any(np.diff(rows[:, 0]) <= 0):
+            raise ValueError(f"{path}: s must increase")
         s, xy, v, ax = rows[:, 0], rows[:, 1:3], rows[:, 5], rows[:, 6]
         if np.allclose(xy[-1], xy[0], atol=1e-6):
             length = s[-1]
