@@ -33,13 +33,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("agents", nargs="+", metavar="AGENT",
                         help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
-    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
-    parser.add_argument("--simulator", default="mujoco", choices=benchmark.SIMULATORS, help="simulator to race in")
-    parser.add_argument("--obstacles", action="store_true", help="random obstacles per lap (Benchmark 2)")
+    benchmark.add_setup_flags(parser)
     parser.add_argument("--laps", type=int, default=1000, help="episodes per agent, each one lap from the start")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' obstacles")
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
-    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser.parse_args(argv)
@@ -62,7 +58,7 @@ def main(argv=None) -> list[dict] | dict:
     args.out.mkdir(parents=True, exist_ok=True)
     episodes, summaries = [], []
     for spec in specs:
-        setup = benchmark.Setup(spec.name, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+        setup = benchmark.setup_from_flags(spec.name, args)
         start = time.perf_counter()
         with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
             results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update)

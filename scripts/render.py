@@ -18,10 +18,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("agent", help="pure_pursuit, follow_the_gap, or a training run folder (RUN_DIR[:CHECKPOINT])")
-    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
-    parser.add_argument("--simulator", default="mujoco", choices=benchmark.SIMULATORS, help="simulator to race in")
-    parser.add_argument("--obstacles", action="store_true", help="random obstacles, as in Benchmark 2")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the obstacles")
+    benchmark.add_setup_flags(parser)
     parser.add_argument("--episode", type=int, default=0, help="episode index of the evaluation to render")
     parser.add_argument("--camera", default="chase", choices=render.CAMERAS, help="view; both puts them side by side")
     parser.add_argument("--rays", action="store_true", help="draw the range-finder beams")
@@ -29,7 +26,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--fps", type=int, default=30, help="frames per simulated second")
     parser.add_argument("--width", type=int, default=640, help="width of one camera's image (px, even)")
     parser.add_argument("--height", type=int, default=480, help="height of the images (px, even)")
-    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
     parser.add_argument("--out", required=True, type=Path, help="output MP4")
     return parser.parse_args(argv)
 
@@ -37,7 +33,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> dict:
     """Renders the episode to the video and prints a line of JSON about it (frames, wall time)."""
     args = parse_args(argv)
-    setup = benchmark.Setup(args.agent, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+    setup = benchmark.setup_from_flags(args.agent, args)
     evaluator = benchmark.Evaluator(setup)
     start = time.perf_counter()
     frames, outcome = render.render_episode(evaluator, args.out, args.episode, args.camera, args.width, args.height,

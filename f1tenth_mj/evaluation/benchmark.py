@@ -145,6 +145,20 @@ class Setup:
     """Episode time limit (s); None: default_time_limit."""
 
 
+def add_setup_flags(parser) -> None:
+    """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed, --time-limit."""
+    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
+    parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
+    parser.add_argument("--obstacles", action="store_true", help="random obstacles per lap (Benchmark 2)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' obstacles")
+    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
+
+
+def setup_from_flags(agent: str, args) -> Setup:
+    """The Setup of an agent from the flags of add_setup_flags."""
+    return Setup(agent, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+
+
 class Evaluator:
     """One simulator and one agent on one course, built once and run for many episodes."""
 
@@ -215,6 +229,7 @@ def evaluate(setup: Setup, laps: int, workers: int = 2, progress: Callable[[int]
             if progress:
                 progress(1)
         return episodes
+    load_course(setup.track)  # a bad track fails here with its own message, not as a broken worker pool
     # Workers fork from a clean server process that imported this module once: as safe as spawn (no
     # inherited torch threads or GL contexts) without paying the imports again in every worker.
     context = multiprocessing.get_context("forkserver")
