@@ -14,7 +14,8 @@ from tensordict import TensorDict
 
 from f1tenth_mj.planners.modification import POLICY_KEYS
 from f1tenth_mj.rl.config import NetworkConfig, OptimConfig
-from f1tenth_mj.rl.factories import make_actor, make_critic, make_loss_module, transitions_to_store, wrap_environment
+from f1tenth_mj.rl.factories import BUFFER_KEYS, make_actor, make_critic, make_loss_module, wrap_environment
+from f1tenth_mj.rl.replay import PopulationReplay
 
 OBS_DIM = 14
 
@@ -112,10 +113,11 @@ def test_td3_target_bootstraps_through_truncation_only():
 
 
 def test_physics_failure_transitions_are_not_stored():
-    episode = _transitions(terminated=[False, False, True], truncated=[False, False, False])
-    episode["next", "physics_failure"] = torch.tensor([[0.0], [0.0], [1.0]])
-    episode["next", "lap_time"] = torch.zeros(3, 1)
-    stored = transitions_to_store(episode)
-    assert stored.batch_size == (2,)
-    assert not stored["next", "terminated"].any()
-    assert "lap_time" not in stored["next"].keys()
+    """Three members step at once; the one whose step ended in a physics failure stores nothing."""
+    step = _transitions(terminated=[False, False, True], truncated=[False, False, False])
+    step["next", "physics_failure"] = torch.tensor([[0.0], [0.0], [1.0]])
+    step["next", "lap_time"] = torch.zeros(3, 1)
+    buffer = PopulationReplay(members=3, capacity=10, seed=0)
+    buffer.extend(step.select(*BUFFER_KEYS), keep=step["next", "physics_failure"].reshape(-1) < 0.5)
+    assert buffer.sizes.tolist() == [1, 1, 0]
+    assert "lap_time" not in buffer.member_state(0)["transitions"]["next"]

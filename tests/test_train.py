@@ -60,14 +60,14 @@ def test_script_end_to_end_and_resume(tmp_path):
 
     # Every file of a run.
     assert set(summary) == {"steps", "episodes", "wall_seconds", "steps_per_second", "last_100_completion"}
-    assert summary["steps"] >= 120  # runs end between episodes, the first episode end past --steps
+    assert summary["steps"] == 120  # runs end at --steps exactly; a running episode is kept in the checkpoint
     config = TrainConfig.load(whole / "config.json")
     assert (config.env.task, config.collector.steps, config.optim.batch_size) == ("cth_mincurve", 120, 100)
     assert (whole / "training_curve.png").stat().st_size > 0
     episodes = _rows(whole / "episodes.csv")
     assert tuple(episodes[0]) == EPISODE_FIELDS
     assert [int(r["episode"]) for r in episodes] == list(range(summary["episodes"]))
-    assert sum(int(r["length"]) for r in episodes) == int(episodes[-1]["step"]) == summary["steps"]
+    assert sum(int(r["length"]) for r in episodes) == int(episodes[-1]["step"]) <= summary["steps"]
     for row in episodes:  # every episode ends one way
         outcomes = [row[k] for k in ("completed", "crashed", "physics_failure", "truncated")]
         assert outcomes.count("1") == 1, row
@@ -89,7 +89,7 @@ def test_script_end_to_end_and_resume(tmp_path):
     assert action.shape == (1,) and action.dtype == np.float32 and abs(action[0]) <= 1.0
 
     # Same seed, same machine: the cut run logs exactly the episodes of the whole one, none lost or twice.
-    assert 60 <= first_leg["steps"] < second_leg["steps"] == summary["steps"]
+    assert 60 == first_leg["steps"] < second_leg["steps"] == summary["steps"]
     assert _rows(cut / "episodes.csv") == episodes
     assert _rows(cut / "updates.csv") == updates
 

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data import TensorDictReplayBuffer
 
 from f1tenth_mj.planners.modification import POLICY_KEYS
 from f1tenth_mj.rl.config import NetworkConfig
@@ -91,17 +90,9 @@ def load_checkpoint(path: Path, expected_meta: Mapping[str, Any] | None = None) 
     return state
 
 
-def replay_state(buffer: TensorDictReplayBuffer) -> dict[str, Any]:
-    """The filled part of a replay buffer and its write cursor (not the whole preallocated storage)."""
-    return {"transitions": buffer.storage[: len(buffer)].clone().to_dict(), "writer": buffer.writer.state_dict()}
-
-
-def restore_replay(buffer: TensorDictReplayBuffer, run_dir: Path, step: int) -> None:
-    """Refill an empty replay buffer from the one saved with the checkpoint at `step` (weights only)."""
-    state = torch.load(replay_path(run_dir, step), weights_only=True)
-    transitions = TensorDict.from_dict(state["transitions"], auto_batch_size=True, batch_dims=1)
-    buffer.extend(transitions)
-    buffer.writer.load_state_dict(state["writer"])
+def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> None:
+    """Refill member's part of a PopulationReplay from the buffer saved with the checkpoint at `step` (weights only)."""
+    buffer.load_member_state(member, torch.load(replay_path(run_dir, step), weights_only=True))
 
 
 class Policy:

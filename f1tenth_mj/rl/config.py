@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
+WARMUP_POLICIES = ("uniform", "actor")
+NOISE_KINDS = ("gaussian", "ou", "held")
 
 
 @dataclasses.dataclass
@@ -40,7 +42,9 @@ class CollectorConfig:
     steps: int = 100_000
     """Environment steps of the whole run."""
     warmup_steps: int = 1_000
-    """Initial steps with uniformly random actions (the TD3 paper: 1000 outside fixed-length tasks)."""
+    """Initial steps before the first update (the TD3 paper: 1000 outside fixed-length tasks)."""
+    warmup_policy: str = "uniform"
+    """Actions of the warm-up: uniform (random in [-1, 1], the TD3 paper) or actor (actor plus noise, the paper's code)."""
 
 
 @dataclasses.dataclass
@@ -80,9 +84,17 @@ class OptimConfig:
     policy_delay: int = 2
     """Critic updates per actor and target update."""
     exploration_noise: float = 0.1
-    """Std of the Gaussian noise added to the actor's action while collecting."""
+    """Std of the noise added to the actor's action while collecting."""
+    exploration_kind: str = "gaussian"
+    """Exploration noise: gaussian (white), ou (Ornstein-Uhlenbeck) or held (one draw held for exploration_hold steps)."""
+    exploration_hold: int = 5
+    """Decisions a held noise draw lasts."""
+    exploration_theta: float = 0.15
+    """Mean reversion of the Ornstein-Uhlenbeck noise per decision."""
     batch_size: int = 100
     """Transitions per mini-batch."""
+    updates_per_step: int = 1
+    """Critic updates per environment step (the actor and targets every policy_delay of them)."""
 
 
 @dataclasses.dataclass
@@ -116,6 +128,8 @@ class TrainConfig:
             "replay_buffer.buffer_size": self.replay_buffer.buffer_size,
             "optim.batch_size": self.optim.batch_size,
             "optim.policy_delay": self.optim.policy_delay,
+            "optim.updates_per_step": self.optim.updates_per_step,
+            "optim.exploration_hold": self.optim.exploration_hold,
             "logging.checkpoint_every": self.logging.checkpoint_every,
             "logging.log_every": self.logging.log_every,
             "logging.curve_window": self.logging.curve_window,
@@ -129,6 +143,14 @@ class TrainConfig:
             raise ValueError(f"optim.gamma must be in (0, 1], got {self.optim.gamma}")
         if not 0 < self.optim.tau <= 1:
             raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
+        if self.collector.warmup_policy not in WARMUP_POLICIES:
+            raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
+        if self.optim.exploration_kind not in NOISE_KINDS:
+            raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
+        if self.optim.exploration_noise < 0:
+            raise ValueError(f"optim.exploration_noise must be >= 0, got {self.optim.exploration_noise}")
+        if not 0 < self.optim.exploration_theta <= 1:
+            raise ValueError(f"optim.exploration_theta must be in (0, 1], got {self.optim.exploration_theta}")
         if self.network.activation not in ACTIVATIONS:
             raise ValueError(f"network.activation must be one of {ACTIVATIONS}, got {self.network.activation!r}")
         if not self.network.hidden_sizes or min(self.network.hidden_sizes) < 1:

@@ -1,18 +1,18 @@
-"""TD3 from TorchRL's parts: environment, collector, replay buffer, agent, loss and optimisers.
+"""TD3 from TorchRL's parts: environments, agents, loss and optimisers, for one agent or a population.
 
 Shaped like TorchRL's reference TD3 (sota-implementations/td3/utils.py): one factory per piece, each
-reading its own section of the TrainConfig.
+reading its own section of the TrainConfig. Training always runs a population (one agent is a population of
+one): its networks are `ensemble` networks inside one TorchRL TD3Loss.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import nn
-from torchrl.collectors import Collector
-from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import Bounded
 from torchrl.envs import (
     CatTensors,
     Compose,
@@ -22,14 +22,14 @@ from torchrl.envs import (
     StepCounter,
     TransformedEnv,
 )
-from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule, ValueOperator
+from torchrl.modules import MLP, TanhModule, ValueOperator
 from torchrl.objectives import SoftUpdate, TD3Loss
 
 import tasks
 from f1tenth_mj.planners.modification import POLICY_KEYS
-from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, NetworkConfig, OptimConfig, ReplayBufferConfig
-
-ACTIVATION_CLASSES = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
+from f1tenth_mj.rl.config import EnvConfig, NetworkConfig, OptimConfig
+from f1tenth_mj.rl.population_env import PopulationEnv, reseed
+from f1tenth_mj.rl.ensemble import ACTIVATION_CLASSES, make_population_actor, make_population_critic, set_member
 
 # What a transition needs for TD3; the status entries (crashed, lap_time, ...) stay out of the buffer.
 BUFFER_KEYS = (
@@ -62,16 +62,6 @@ class EpisodeSeededWrapper(DMControlWrapper):
         return super()._reset(tensordict, **kwargs)
 
 
-def reseed(rng: np.random.RandomState | np.random.Generator, seed_sequence: np.random.SeedSequence) -> None:
-    """Reset a numpy RandomState or Generator in place from a SeedSequence."""
-    if isinstance(rng, np.random.Generator):
-        rng.bit_generator.state = type(rng.bit_generator)(seed_sequence).state
-    elif isinstance(rng, np.random.RandomState):
-        rng.seed(seed_sequence.generate_state(4))
-    else:
-        raise ValueError(f"task randomness must be a numpy RandomState or Generator, got {type(rng).__name__}")
-
-
 def wrap_environment(dm_env, seed: int, first_episode: int = 0) -> TransformedEnv:
     """A dm_control environment of the task contract as a TorchRL env with one flat "observation"."""
     env = EpisodeSeededWrapper(dm_env, seed=seed, first_episode=first_episode)
@@ -93,36 +83,10 @@ def make_environment(cfg: EnvConfig, first_episode: int = 0) -> TransformedEnv:
     return wrap_environment(dm_env, seed=cfg.seed, first_episode=first_episode)
 
 
-def make_collector(cfg: CollectorConfig, env: TransformedEnv, policy, steps_done: int = 0) -> Collector:
-    """A collector of single steps, random actions until the warm-up is over; it runs until stopped.
-
-    One step per batch means no step of the next episode is taken before the policy has trained on the
-    last one (see whole_episodes).
-    """
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=1,
-        total_frames=-1,
-        init_random_frames=max(0, cfg.warmup_steps - steps_done),
-        device="cpu",
-        auto_register_policy_transforms=False,
-    )
-
-
-def whole_episodes(collector: Collector):
-    """The collector's steps regrouped into whole episodes (cheaper than its trajs_per_batch option)."""
-    steps = []
-    for step in collector:
-        steps.append(step)
-        if step["next", "done"].any():
-            yield torch.cat(steps)
-            steps = []
-
-
-def make_replay_buffer(cfg: ReplayBufferConfig, batch_size: int) -> TensorDictReplayBuffer:
-    """Uniform replay in memory; no prefetch thread, so sampling follows torch's seed."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=batch_size)
+def make_population_env(cfgs: Sequence[EnvConfig], first_episodes: Sequence[int]):
+    """The members' tasks (tasks.load) as one TorchRL env of batch size (members,)."""
+    envs = [tasks.load(c.task, track=c.track, simulator=c.simulator, obstacles=c.obstacles, seed=c.seed) for c in cfgs]
+    return PopulationEnv(envs, [c.seed for c in cfgs], first_episodes)
 
 
 def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
@@ -151,28 +115,7 @@ def make_critic(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> ValueOpera
     return ValueOperator(net, in_keys=["action", "observation"])
 
 
-def make_td3_agent(env: TransformedEnv, net_cfg: NetworkConfig, optim_cfg: OptimConfig):
-    """Actor, critic (TD3Loss makes the twin) and the exploration policy: actor plus clipped Gaussian noise."""
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_spec = env.action_spec_unbatched
-    actor = make_actor(obs_dim, action_spec.shape[-1], net_cfg)
-    qvalue = make_critic(obs_dim, action_spec.shape[-1], net_cfg)
-    exploration = TensorDictSequential(
-        actor,
-        AdditiveGaussianModule(
-            spec=action_spec, sigma_init=1.0, sigma_end=1.0, mean=0.0, std=optim_cfg.exploration_noise, safe=True
-        ),
-    )
-    return actor, qvalue, exploration
-
-
-def transitions_to_store(episode: TensorDictBase) -> TensorDictBase:
-    """The transitions of a collected episode worth learning from: all but those ending in a physics failure."""
-    valid = episode["next", "physics_failure"].squeeze(-1) < 0.5
-    return episode[valid].select(*BUFFER_KEYS)
-
-
-def make_loss_module(cfg: OptimConfig, actor, qvalue) -> tuple[TD3Loss, SoftUpdate]:
+def make_loss_module(cfg: OptimConfig, actor, qvalue, reduction: str = "mean") -> tuple[TD3Loss, SoftUpdate]:
     """TD3 loss (twin critics, target smoothing, l2) with a TD(0) target, and its soft target updater."""
     loss = TD3Loss(
         actor_network=actor,
@@ -184,9 +127,32 @@ def make_loss_module(cfg: OptimConfig, actor, qvalue) -> tuple[TD3Loss, SoftUpda
         loss_function="l2",
         delay_actor=True,
         delay_qvalue=True,
+        reduction=reduction,
     )
     loss.make_value_estimator(gamma=cfg.gamma)
     return loss, SoftUpdate(loss, tau=cfg.tau)
+
+
+def make_population_loss(
+    optim_cfg: OptimConfig, net_cfg: NetworkConfig, seeds: Sequence[int], obs_dim: int, action_dim: int
+) -> tuple[TD3Loss, SoftUpdate]:
+    """One TD3Loss over a population (losses per member and sample, reduction "none"), each member seeded alone."""
+    members = len(seeds)
+    actor = make_population_actor(members, obs_dim, action_dim, net_cfg)
+    qvalue = make_population_critic(members, obs_dim, action_dim, net_cfg)
+    loss, updater = make_loss_module(optim_cfg, actor, qvalue, reduction="none")
+    for member, seed in enumerate(seeds):
+        # Drawn as one agent of this seed draws its networks (actor, then each critic): a member starts as
+        # the same seed trained alone.
+        torch.manual_seed(seed)
+        single_actor = make_actor(obs_dim, action_dim, net_cfg)
+        critics = [make_critic(obs_dim, action_dim, net_cfg) for _ in range(loss.num_qvalue_nets)]
+        for params in (loss.actor_network_params, loss.target_actor_network_params):
+            set_member(params, member, single_actor)
+        for params in (loss.qvalue_network_params, loss.target_qvalue_network_params):
+            for copy, critic in enumerate(critics):
+                set_member(params, member, critic, copy)
+    return loss, updater
 
 
 def make_optimizers(cfg: OptimConfig, loss: TD3Loss) -> tuple[torch.optim.Adam, torch.optim.Adam]:

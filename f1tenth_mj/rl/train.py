@@ -1,37 +1,52 @@
-"""The TD3 training loop: drive one episode, store it, train on it, log, checkpoint.
+"""The TD3 training loop of a population: every member steps its task, stores the step, and trains on it.
 
-As in the original TD3 code (Fujimoto et al. 2018), the policy is trained after each episode for as many
-updates as the episode had steps. Batches are whole episodes, so every checkpoint falls between episodes
-and a resumed run continues exactly as the uninterrupted one would have.
+A population is several agents (seeds, reward signals) that share the algorithm's settings and train in
+lock-step in one process: their networks are stacked (`ensemble`), so one call of TorchRL's TD3Loss updates
+all of them, and its per-call cost, which dominates at this network size, is paid once per step instead of
+once per agent. One agent is a population of one (`train`).
+
+Each step, every member takes one action (uniform or actor-plus-noise during the warm-up, actor plus noise
+after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
+`optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
+and target networks every `optim.policy_delay` of them). Each member keeps its own run folder: config,
+episodes.csv, updates.csv and checkpoints that evaluate and resume like a single run's. A checkpoint holds,
+for its member, everything needed to continue exactly, its running episode included (replayed from its
+seeded start on resume).
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import tqdm
 from tensordict import TensorDictBase
 
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
+from f1tenth_mj.rl.ensemble import member_actor_state, member_loss_state, stack_loss_states
+from f1tenth_mj.rl.exploration import ExplorationNoise
 from f1tenth_mj.rl.factories import (
-    make_collector,
-    make_environment,
-    make_loss_module,
+    BUFFER_KEYS,
+    make_actor,
     make_optimizers,
-    make_replay_buffer,
-    make_td3_agent,
-    transitions_to_store,
-    whole_episodes,
+    make_population_env,
+    make_population_loss,
 )
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
+from f1tenth_mj.rl.replay import PopulationReplay
 
 RECENT = 100
 """Episodes behind the recent completion rate (progress bar, final summary)."""
+
+# The config sections a population shares: only the environment (task, track, simulator, seed) may differ.
+SHARED_SECTIONS = ("collector", "replay_buffer", "network", "optim", "logging")
 
 
 def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, Any]:
@@ -47,162 +62,253 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
     }
 
 
-def episode_row(episode: TensorDictBase, index: int, step: int) -> dict[str, Any]:
-    """The episodes.csv row of one collected trajectory, read from its last transition."""
-    last = episode["next"][-1]
-    return {
-        "episode": index,
-        "step": step,
-        "return": last["episode_reward"].item(),
-        "length": last["step_count"].item(),
-        "lap_time": last["lap_time"].item(),
-        "completed": bool(last["lap_complete"].item() > 0.5),
-        "crashed": bool(last["crashed"].item() > 0.5),
-        "physics_failure": bool(last["physics_failure"].item() > 0.5),
-        "truncated": bool(last["truncated"].item()),
-    }
+def check_population(configs: Sequence[TrainConfig]) -> None:
+    """Refuse members whose algorithm settings differ (they train as one), naming the first difference."""
+    if not configs:
+        raise ValueError("a population needs at least one member")
+    first = configs[0].to_dict()
+    for i, config in enumerate(configs[1:], start=1):
+        other = config.to_dict()
+        for section in SHARED_SECTIONS:
+            for key, value in first[section].items():
+                if other[section][key] != value:
+                    raise ValueError(
+                        f"population members train with one setting: member 0 has {section}.{key}={value!r}, "
+                        f"member {i} has {other[section][key]!r}"
+                    )
 
 
-def td3_update(batch, loss, critic_optim, actor_optim, target_updater, update_actor: bool):
-    """One TD3 step: critic always; actor and target networks only on delayed steps. Returns the losses."""
-    critic_loss, _ = loss.value_loss(batch)
+def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool):
+    """One TD3 step of every member: critics always; actors and targets on delayed steps.
+
+    The loss is TD3Loss's per-sample loss averaged over each member's batch and summed over members, so each
+    member's gradient is exactly its own mean loss's. Returns the members' critic and actor losses (members,).
+    """
+    critic_loss = loss.value_loss(batch)[0].mean(-1)
     critic_optim.zero_grad()
-    critic_loss.backward()
+    critic_loss.sum().backward()
     critic_optim.step()
     if not update_actor:
         return critic_loss.detach(), None
-    actor_loss, _ = loss.actor_loss(batch)
+    actor_loss = loss.actor_loss(batch)[0].mean(-1)
     actor_optim.zero_grad()
-    actor_loss.backward()
+    actor_loss.sum().backward()
     actor_optim.step()
     target_updater.step()
     return critic_loss.detach(), actor_loss.detach()
 
 
-def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str, Any]:
-    """Train (or resume training) into `run_dir`; returns the run summary."""
-    started = time.perf_counter()
-    run_dir = Path(run_dir)
+def _optimizer_member_state(optim: torch.optim.Optimizer, member: int, axis: int) -> dict[str, Any]:
+    state = optim.state_dict()
+    sliced = {
+        i: {k: (v.select(axis, member).clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
+        for i, s in state["state"].items()
+    }
+    return {"state": sliced, "param_groups": state["param_groups"]}
+
+
+def _stack_optimizer_states(states: Sequence[dict[str, Any]], axis: int) -> dict[str, Any]:
+    first = states[0]
+    stacked = {
+        i: {k: (torch.stack([s["state"][i][k] for s in states], axis) if v.dim() > 0 else v) for k, v in entry.items()}
+        for i, entry in first["state"].items()
+    }
+    return {"state": stacked, "param_groups": first["param_groups"]}
+
+
+def _prepare_run_dir(run_dir: Path, resume: bool) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
-    episodes_csv, updates_csv = run_dir / "episodes.csv", run_dir / "updates.csv"
-    if not resume and (episodes_csv.exists() or checkpoint.checkpoint_steps(run_dir)):
+    if not resume and ((run_dir / "episodes.csv").exists() or checkpoint.checkpoint_steps(run_dir)):
         raise ValueError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it")
+
+
+def _resume_step(run_dirs: Sequence[Path]) -> int:
+    steps = {d: checkpoint.latest_resumable(d) for d in run_dirs}
+    if len(set(steps.values())) > 1:
+        listed = ", ".join(f"{d}: {s}" for d, s in steps.items())
+        raise ValueError(f"a population resumes from one step, but its members' last checkpoints differ ({listed})")
+    return next(iter(steps.values()))
+
+
+def episode_row(index: int, step: int, episode_return: float, length: int, status: dict[str, float], truncated: bool):
+    """The episodes.csv row of a finished episode, from its last step's status entries."""
+    return {
+        "episode": index,
+        "step": step,
+        "return": episode_return,
+        "length": length,
+        "lap_time": status["lap_time"],
+        "completed": status["lap_complete"] > 0.5,
+        "crashed": status["crashed"] > 0.5,
+        "physics_failure": status["physics_failure"] > 0.5,
+        "truncated": truncated,
+    }
+
+
+def train(config: TrainConfig, run_dir: Path, resume: bool = False) -> dict[str, Any]:
+    """Train (or resume training) one agent into `run_dir`; returns the run summary."""
+    return train_population([config], [run_dir], resume=resume)[0]
+
+
+def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], resume: bool = False) -> list[dict[str, Any]]:
+    """Train (or resume) the members `configs` together, member k into run_dirs[k]; returns each member's summary."""
+    started = time.perf_counter()
+    check_population(configs)
+    run_dirs = [Path(d) for d in run_dirs]
+    if len(run_dirs) != len(configs) or len(set(d.resolve() for d in run_dirs)) != len(run_dirs):
+        raise ValueError(f"a population needs one distinct run folder per member, got {[str(d) for d in run_dirs]}")
+    for run_dir in run_dirs:
+        _prepare_run_dir(run_dir, resume)
     torch.set_num_threads(1)  # small networks: one thread is fastest and keeps runs reproducible
-    torch.manual_seed(config.env.seed)
+    shared, members = configs[0], len(configs)
+    seeds = [c.env.seed for c in configs]
 
-    state = None
-    counters = {"steps": 0, "episodes": 0, "updates": 0}
+    states = None
+    counters = {"steps": 0, "updates": 0, "episodes": [0] * members}
     if resume:
-        resume_step = checkpoint.latest_resumable(run_dir)
-        state = checkpoint.load_checkpoint(checkpoint.checkpoint_path(run_dir, resume_step))
-        counters = dict(state["counters"])
+        resume_step = _resume_step(run_dirs)
+        states = [checkpoint.load_checkpoint(checkpoint.checkpoint_path(d, resume_step)) for d in run_dirs]
+        counters = {
+            "steps": resume_step,
+            "updates": states[0]["counters"]["updates"],
+            "episodes": [s["counters"]["episodes"] for s in states],
+        }
 
-    env = make_environment(config.env, first_episode=counters["episodes"])
-    actor, qvalue, exploration = make_td3_agent(env, config.network, config.optim)
-    loss, target_updater = make_loss_module(config.optim, actor, qvalue)
-    actor_optim, critic_optim = make_optimizers(config.optim, loss)
-    buffer = make_replay_buffer(config.replay_buffer, config.optim.batch_size)
-    meta = run_meta(config, env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1])
-    if state is not None:
-        checkpoint.check_meta(state["meta"], meta, checkpoint.checkpoint_path(run_dir, resume_step))
-        loss.load_state_dict(state["loss"])
-        actor_optim.load_state_dict(state["actor_optim"])
-        critic_optim.load_state_dict(state["critic_optim"])
-        checkpoint.restore_replay(buffer, run_dir, resume_step)
-    collector = make_collector(config.collector, env, exploration, steps_done=counters["steps"])
-    if state is not None:
-        # Restored last: building the pieces above draws from torch's generator.
-        torch.set_rng_state(state["torch_rng"])
-    config.save(run_dir / "config.json")
+    env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
+    obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
+    actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
+    single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
+    actor_optim, critic_optim = make_optimizers(shared.optim, loss)
+    capacity = min(shared.replay_buffer.buffer_size, shared.collector.steps)
+    buffer = PopulationReplay(members, capacity, seed=seeds[0])
+    noise = ExplorationNoise(
+        shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
+        hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
+    )  # fmt: skip
+    metas = [run_meta(c, obs_dim, action_dim) for c in configs]
+    torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
+    if states is None:
+        td = env.reset()
+        noise.reset(range(members))
+    else:
+        for k, (state, run_dir) in enumerate(zip(states, run_dirs)):
+            checkpoint.check_meta(state["meta"], metas[k], checkpoint.checkpoint_path(run_dir, resume_step))
+            checkpoint.restore_member_replay(buffer, k, run_dir, resume_step)
+            noise.load_member_state(k, state["noise"])
+            env.restore(k, state["episode"])
+        loss.load_state_dict(stack_loss_states([s["loss"] for s in states]))
+        actor_optim.load_state_dict(_stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
+        critic_optim.load_state_dict(_stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
+        buffer.set_generator_state(states[0]["replay_rng"])
+        torch.set_rng_state(states[0]["torch_rng"])
+        td = env.current()
+    for config, run_dir in zip(configs, run_dirs):
+        config.save(run_dir / "config.json")
 
-    episodes_log, updates_log = CsvLog(episodes_csv, EPISODE_FIELDS), CsvLog(updates_csv, UPDATE_FIELDS)
-    episodes_log.keep_only(lambda row: int(row["episode"]) < counters["episodes"])
-    updates_log.keep_only(lambda row: int(row["step"]) <= counters["steps"])
-    recent = collections.deque((r["completed"] == "1" for r in episodes_log.rows()), maxlen=RECENT)
+    episodes_logs = [CsvLog(d / "episodes.csv", EPISODE_FIELDS) for d in run_dirs]
+    updates_logs = [CsvLog(d / "updates.csv", UPDATE_FIELDS) for d in run_dirs]
+    for k in range(members):
+        episodes_logs[k].keep_only(lambda row, k=k: int(row["episode"]) < counters["episodes"][k])
+        updates_logs[k].keep_only(lambda row: int(row["step"]) <= counters["steps"])
+    recent = [collections.deque((r["completed"] == "1" for r in log.rows()), maxlen=RECENT) for log in episodes_logs]
+    running_return = np.zeros(members) if states is None else np.array([s["episode"]["return"] for s in states])
+    running_length = np.array([len(env.episode_actions[k]) for k in range(members)])
 
     def save():
-        checkpoint.save_checkpoint(
-            run_dir,
-            counters["steps"],
-            {
-                "meta": meta,
-                "config": config.to_dict(),
-                "counters": counters,
-                "loss": loss.state_dict(),
-                "actor": actor.state_dict(),
-                "actor_optim": actor_optim.state_dict(),
-                "critic_optim": critic_optim.state_dict(),
+        loss_state = loss.state_dict()
+        for k, run_dir in enumerate(run_dirs):
+            episode = env.member_state(k)
+            episode["return"] = float(running_return[k])
+            state = {
+                "meta": metas[k],
+                "config": configs[k].to_dict(),
+                "counters": {"steps": counters["steps"], "updates": counters["updates"], "episodes": counters["episodes"][k]},
+                "population": {"runs": [str(d) for d in run_dirs], "member": k},
+                "loss": member_loss_state(loss_state, k),
+                "actor": member_actor_state(loss, k, single_actor),
+                "actor_optim": _optimizer_member_state(actor_optim, k, axis=0),
+                "critic_optim": _optimizer_member_state(critic_optim, k, axis=1),
                 "torch_rng": torch.get_rng_state(),
-            },
-            checkpoint.replay_state(buffer),
-        )
-        plot_training_curve(episodes_csv, run_dir / "training_curve.png", config.logging.curve_window, config.env.task)
+                "replay_rng": buffer.generator_state(),
+                "noise": noise.member_state(k),
+                "episode": episode,
+            }
+            checkpoint.save_checkpoint(run_dir, counters["steps"], state, buffer.member_state(k))
+            plot_training_curve(run_dir / "episodes.csv", run_dir / "training_curve.png", shared.logging.curve_window, configs[k].env.task)
 
-    every_log, every_checkpoint = config.logging.log_every, config.logging.checkpoint_every
-    next_log = (counters["steps"] // every_log + 1) * every_log
-    next_checkpoint = (counters["steps"] // every_checkpoint + 1) * every_checkpoint
+    total, warmup = shared.collector.steps, shared.collector.warmup_steps
+    every_log, every_checkpoint = shared.logging.log_every, shared.logging.checkpoint_every
     critic_losses, actor_losses = [], []
     steps_at_start = counters["steps"]
-    bar = tqdm.tqdm(
-        total=config.collector.steps,
-        initial=counters["steps"],
-        unit="step",
-        disable=not config.logging.progress_bar,
-        dynamic_ncols=True,
-    )
-    # A resumed run that already has its steps trains no further.
-    episodes = whole_episodes(collector) if counters["steps"] < config.collector.steps else ()
-    for episode in episodes:
-        counters["steps"] += episode.numel()
-        episodes_log.append(episode_row(episode, counters["episodes"], counters["steps"]))
-        counters["episodes"] += 1
-        recent.append(bool(episode["next", "lap_complete"][-1].item() > 0.5))
+    bar = tqdm.tqdm(total=total, initial=counters["steps"], unit="step", disable=not shared.logging.progress_bar, dynamic_ncols=True)
+    while counters["steps"] < total:
+        with torch.no_grad():
+            if counters["steps"] < warmup and shared.collector.warmup_policy == "uniform":
+                action = noise.uniform()
+            else:
+                greedy = actor(td.select("observation").unsqueeze(1))["action"].squeeze(1).numpy()
+                action = np.clip(greedy + noise.sample(), -1.0, 1.0)
+        td["action"] = torch.as_tensor(action, dtype=torch.float32)
+        td, td_next = env.step_and_maybe_reset(td)
+        counters["steps"] += 1
+        after = td["next"]
+        buffer.extend(td.select(*BUFFER_KEYS), keep=after["physics_failure"].reshape(-1) < 0.5)
 
-        buffer.extend(transitions_to_store(episode))
-        if counters["steps"] >= config.collector.warmup_steps and len(buffer) >= config.optim.batch_size:
-            for _ in range(episode.numel()):
+        running_return += after["reward"].reshape(-1).numpy()
+        running_length += 1
+        for k in torch.nonzero(after["done"].reshape(-1)).reshape(-1).tolist():
+            status = {key: float(after[key][k, 0]) for key in ("lap_time", "lap_complete", "crashed", "physics_failure")}
+            truncated = bool(after["truncated"][k, 0])
+            row = episode_row(counters["episodes"][k], counters["steps"], float(running_return[k]), int(running_length[k]), status, truncated)
+            episodes_logs[k].append(row)
+            recent[k].append(row["completed"])
+            counters["episodes"][k] += 1
+            running_return[k], running_length[k] = 0.0, 0
+            noise.reset([k])
+        td = td_next
+        bar.update(1)
+        if after["done"].any():
+            bar.set_postfix(completion=f"{np.mean([sum(r) / max(len(r), 1) for r in recent]):.2f}", refresh=False)
+        if counters["steps"] >= warmup and int(buffer.sizes.min()) >= shared.optim.batch_size:
+            for _ in range(shared.optim.updates_per_step):
                 counters["updates"] += 1
                 critic_loss, actor_loss = td3_update(
-                    buffer.sample(),
-                    loss,
-                    critic_optim,
-                    actor_optim,
-                    target_updater,
-                    update_actor=counters["updates"] % config.optim.policy_delay == 0,
-                )
+                    buffer.sample(shared.optim.batch_size), loss, critic_optim, actor_optim, target_updater,
+                    update_actor=counters["updates"] % shared.optim.policy_delay == 0,
+                )  # fmt: skip
                 critic_losses.append(critic_loss)
                 if actor_loss is not None:
                     actor_losses.append(actor_loss)
-            collector.update_policy_weights_()
-
-        done = counters["steps"] >= config.collector.steps
-        if counters["steps"] >= next_log or done:
+        done = counters["steps"] >= total
+        if counters["steps"] % every_log == 0 or done:
             if critic_losses:
-                updates_log.append(
-                    {
-                        "step": counters["steps"],
-                        "updates": counters["updates"],
-                        "critic_loss": torch.stack(critic_losses).mean().item(),
-                        "actor_loss": torch.stack(actor_losses).mean().item() if actor_losses else float("nan"),
-                    }
-                )
+                critic_mean = torch.stack(critic_losses).mean(0)
+                actor_mean = torch.stack(actor_losses).mean(0) if actor_losses else torch.full((members,), float("nan"))
+                for k, log in enumerate(updates_logs):
+                    log.append(
+                        {
+                            "step": counters["steps"],
+                            "updates": counters["updates"],
+                            "critic_loss": critic_mean[k].item(),
+                            "actor_loss": actor_mean[k].item(),
+                        }
+                    )
             critic_losses, actor_losses = [], []
-            next_log = (counters["steps"] // every_log + 1) * every_log
-        bar.update(episode.numel())
-        bar.set_postfix(episodes=counters["episodes"], completion=f"{sum(recent) / len(recent):.2f}", refresh=False)
-        if counters["steps"] >= next_checkpoint or done:
+        if counters["steps"] % every_checkpoint == 0 or done:
             save()
-            next_checkpoint = (counters["steps"] // every_checkpoint + 1) * every_checkpoint
-        if done:
-            break
     bar.close()
-    collector.shutdown()
 
     wall = time.perf_counter() - started
-    return {
-        "steps": counters["steps"],
-        "episodes": counters["episodes"],
-        "wall_seconds": round(wall, 2),
-        "steps_per_second": round((counters["steps"] - steps_at_start) / wall, 1),
-        "last_100_completion": round(sum(recent) / max(len(recent), 1), 3),
-    }
+    summaries = []
+    for k in range(members):
+        summaries.append(
+            {
+                "steps": counters["steps"],
+                "episodes": counters["episodes"][k],
+                "wall_seconds": round(wall, 2),
+                "steps_per_second": round((counters["steps"] - steps_at_start) / wall, 1),
+                "last_100_completion": round(sum(recent[k]) / max(len(recent[k]), 1), 3),
+            }
+        )
+    return summaries

@@ -1,0 +1,130 @@
+"""A population of networks of one shape as one network: weights stacked on a leading member dimension.
+
+Every tensor flowing through a population network has the shape (members, batch, features), and each layer is
+one batched matrix product (`torch.baddbmm`), so a TD3 update of K agents is one call of TorchRL's TD3Loss on
+a (K, batch) TensorDict instead of K calls: the loss module's per-call overhead, which dominates at this
+network size, is paid once. A member's slice of the weights is exactly the network `factories.make_actor` /
+`make_critic` build, and converts to and from it (`member_state`, `stack_members`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.modules import TanhModule
+
+from f1tenth_mj.rl.config import NetworkConfig
+
+ACTIVATION_CLASSES = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
+
+
+class EnsembleLinear(nn.Module):
+    """members independent affine maps: (members, batch, in) -> (members, batch, out)."""
+
+    def __init__(self, members: int, in_features: int, out_features: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(members, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(members, 1, out_features))
+        # nn.Linear's default initialisation, member by member.
+        bound = 1.0 / math.sqrt(in_features)
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class EnsembleMLP(nn.Sequential):
+    """The MLP of `torchrl.modules.MLP` (hidden activations, linear output) for every member at once."""
+
+    def __init__(self, members: int, in_features: int, out_features: int, cfg: NetworkConfig):
+        sizes = [in_features, *cfg.hidden_sizes, out_features]
+        layers: list[nn.Module] = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            layers.append(EnsembleLinear(members, a, b))
+            if i < len(sizes) - 2:
+                layers.append(ACTIVATION_CLASSES[cfg.activation]())
+        super().__init__(*layers)
+
+
+class _ConcatInputs(nn.Module):
+    """Concatenates its inputs on the feature axis before the network (the critic reads action and observation)."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat(inputs, dim=-1))
+
+
+def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
+    """The actors of a population: EnsembleMLP on "observation", tanh into the action box [-1, 1]."""
+    spec = Bounded(-1.0, 1.0, shape=(action_dim,))
+    return TensorDictSequential(
+        TensorDictModule(EnsembleMLP(members, obs_dim, action_dim, cfg), in_keys=["observation"], out_keys=["param"]),
+        TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),
+    )
+
+
+def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictModule:
+    """The Q networks of a population: EnsembleMLP on (action, observation) into "state_action_value"."""
+    net = _ConcatInputs(EnsembleMLP(members, obs_dim + action_dim, 1, cfg))
+    return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
+
+
+def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(weight, bias) of each EnsembleLinear in a loss module's parameter TensorDict, input layer first."""
+    tensors = [v for k, v in params.flatten_keys(".").items() if k.endswith((".weight", ".bias"))]
+    return list(zip(tensors[0::2], tensors[1::2]))
+
+
+def set_member(params, member: int, single: nn.Module, copy: int | None = None) -> None:
+    """Member's slice (of Q copy `copy` when the params hold several) set to the weights of a make_actor/make_critic net."""
+    linears = [m for m in single.modules() if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for (weight, bias), linear in zip(_layers(params), linears, strict=True):
+            index = (member,) if copy is None else (copy, member)
+            weight[index] = linear.weight.T
+            bias[index][0] = linear.bias
+
+
+def member_axis(key: str, value: torch.Tensor) -> int | None:
+    """Axis of the member in an entry of TD3Loss.state_dict() (None for the shared action bounds)."""
+    if not key.endswith((".weight", ".bias")):
+        return None
+    return 1 if "qvalue_network_params" in key else 0
+
+
+def member_loss_state(state: dict[str, torch.Tensor], member: int) -> dict[str, torch.Tensor]:
+    """One member's part of a population TD3Loss state_dict."""
+    out = {}
+    for key, value in state.items():
+        axis = member_axis(key, value)
+        out[key] = value.clone() if axis is None else value.select(axis, member).clone()
+    return out
+
+
+def stack_loss_states(states: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """The population TD3Loss state_dict of member states cut by member_loss_state, in member order."""
+    first = states[0]
+    out = {}
+    for key, value in first.items():
+        axis = member_axis(key, value)
+        out[key] = value if axis is None else torch.stack([s[key] for s in states], dim=axis)
+    return out
+
+
+def member_actor_state(loss, member: int, single_actor: nn.Module) -> dict[str, torch.Tensor]:
+    """The state_dict of a make_actor network (what evaluation loads) holding member's actor."""
+    state = dict(single_actor.state_dict())
+    linears = [name for name, m in single_actor.named_modules() if isinstance(m, nn.Linear)]
+    for (weight, bias), name in zip(_layers(loss.actor_network_params), linears, strict=True):
+        state[f"{name}.weight"] = weight[member].detach().T.clone()
+        state[f"{name}.bias"] = bias[member, 0].detach().clone()
+    return state

@@ -1,0 +1,81 @@
+"""The replay buffers of a population: one uniform buffer per member, kept in one stacked storage.
+
+Member k's transitions are `storage[k, :size[k]]`, written in a ring at its own cursor, so a member that drops
+a transition (a physics failure never reaches the buffer) stays exact while the others go on. Each member
+samples its own indices, uniformly over its own transitions, from the buffer's generator: TorchRL's samplers
+draw from the pooled storage of all members instead, which would mix agents.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+
+class PopulationReplay:
+    """Uniform replay of `members` agents with `capacity` transitions each."""
+
+    def __init__(self, members: int, capacity: int, seed: int):
+        if members < 1 or capacity < 1:
+            raise ValueError(f"members and capacity must be >= 1, got {members} and {capacity}")
+        self.members = members
+        self.capacity = capacity
+        self.generator = torch.Generator().manual_seed(seed)
+        self.writes = torch.zeros(members, dtype=torch.long)
+        self._storage: TensorDictBase | None = None
+
+    @property
+    def sizes(self) -> torch.Tensor:
+        """Transitions held by each member (members,)."""
+        return self.writes.clamp(max=self.capacity)
+
+    def extend(self, transition: TensorDictBase, keep: torch.Tensor) -> None:
+        """Store one transition per member (batch (members,)) for the members where keep (members,) is True."""
+        if self._storage is None:
+            self._storage = transition.unsqueeze(1).expand(self.members, self.capacity).clone().zero_()
+        members = torch.nonzero(keep, as_tuple=True)[0]
+        if len(members):
+            self._storage[members, self.writes[members] % self.capacity] = transition[members]
+            self.writes[members] += 1
+
+    def sample(self, batch_size: int) -> TensorDictBase:
+        """batch_size transitions of every member, drawn uniformly with replacement: batch (members, batch_size)."""
+        sizes = self.sizes
+        if self._storage is None or int(sizes.min()) == 0:
+            raise ValueError(f"every member needs a stored transition before sampling, sizes {sizes.tolist()}")
+        draws = torch.rand(self.members, batch_size, generator=self.generator)
+        index = (draws * sizes[:, None]).long()
+        return self._storage[torch.arange(self.members)[:, None], index]
+
+    def member_state(self, member: int) -> dict[str, Any]:
+        """Member's transitions (oldest first) and write count, as plain tensors."""
+        size, writes = int(self.sizes[member]), int(self.writes[member])
+        if self._storage is None or size == 0:
+            return {"transitions": None, "writes": writes}
+        order = (torch.arange(size) + writes) % self.capacity if writes > self.capacity else torch.arange(size)
+        return {"transitions": self._storage[member, order].to_dict(), "writes": writes}
+
+    def load_member_state(self, member: int, state: dict[str, Any]) -> None:
+        """Refill member's buffer from member_state (its ring continues where it was)."""
+        if state["transitions"] is None:
+            return
+        transitions = TensorDict.from_dict(state["transitions"], auto_batch_size=True, batch_dims=1)
+        size, writes = transitions.shape[0], int(state["writes"])
+        if size > self.capacity:
+            raise ValueError(f"a saved buffer of {size} transitions does not fit a capacity of {self.capacity}")
+        if self._storage is None:
+            self._storage = transitions[0].unsqueeze(0).unsqueeze(0).expand(self.members, self.capacity).clone().zero_()
+        # Oldest first: the ring position of the i-th oldest is (writes - size + i) % capacity.
+        positions = (torch.arange(size) + writes - size) % self.capacity
+        self._storage[member, positions] = transitions
+        self.writes[member] = writes
+
+    def generator_state(self) -> torch.Tensor:
+        """The sampling generator's state (to checkpoint)."""
+        return self.generator.get_state()
+
+    def set_generator_state(self, state: torch.Tensor) -> None:
+        """Restore the sampling generator."""
+        self.generator.set_state(state)
