@@ -210,7 +210,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     updates_logs = [CsvLog(d / "updates.csv", UPDATE_FIELDS) for d in run_dirs]
     for k in range(members):
         episodes_logs[k].keep_only(lambda row, k=k: int(row["episode"]) < counters["episodes"][k])
-        updates_logs[k].keep_only(lambda row: int(row["step"]) <= counters["steps"])
+        # A row of a run's last step that is not on the log grid is redone: its losses carry on in the checkpoint.
+        updates_logs[k].keep_only(lambda row: int(row["step"]) <= counters["steps"] and int(row["step"]) % shared.logging.log_every == 0)
     recent = [collections.deque((r["completed"] == "1" for r in log.rows()), maxlen=RECENT) for log in episodes_logs]
     running_return = np.zeros(members) if states is None else np.array([s["episode"]["return"] for s in states])
     running_length = np.array([len(env.episode_actions[k]) for k in range(members)])
@@ -233,6 +234,10 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 "replay_rng": buffer.generator_state(),
                 "noise": noise.member_state(k),
                 "episode": episode,
+                "pending_losses": {
+                    "critic": torch.stack(critic_losses)[:, k] if critic_losses else torch.zeros(0),
+                    "actor": torch.stack(actor_losses)[:, k] if actor_losses else torch.zeros(0),
+                },
             }
             checkpoint.save_checkpoint(run_dir, counters["steps"], state, buffer.member_state(k))
             plot_training_curve(run_dir / "episodes.csv", run_dir / "training_curve.png", shared.logging.curve_window, configs[k].env.task)
@@ -240,6 +245,9 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     total, warmup = shared.collector.steps, shared.collector.warmup_steps
     every_log, every_checkpoint = shared.logging.log_every, shared.logging.checkpoint_every
     critic_losses, actor_losses = [], []
+    if states is not None:
+        critic_losses = list(torch.stack([s["pending_losses"]["critic"] for s in states], dim=1))
+        actor_losses = list(torch.stack([s["pending_losses"]["actor"] for s in states], dim=1))
     steps_at_start = counters["steps"]
     bar = tqdm.tqdm(total=total, initial=counters["steps"], unit="step", disable=not shared.logging.progress_bar, dynamic_ncols=True)
     while counters["steps"] < total:
@@ -294,7 +302,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                             "actor_loss": actor_mean[k].item(),
                         }
                     )
-            critic_losses, actor_losses = [], []
+            if counters["steps"] % every_log == 0:
+                critic_losses, actor_losses = [], []
         if counters["steps"] % every_checkpoint == 0 or done:
             save()
     bar.close()

@@ -1,0 +1,227 @@
+"""Training as a population: the stacked update is the single agent's TorchRL update, members start and
+train as their seeds alone, a population resumes exactly, and a member's checkpoint evaluates like a run's."""
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+import tasks
+from f1tenth_mj.rl import checkpoint
+from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
+from f1tenth_mj.rl.exploration import ExplorationNoise
+from f1tenth_mj.rl.factories import (
+    make_actor,
+    make_critic,
+    make_loss_module,
+    make_optimizers,
+    make_population_env,
+    make_population_loss,
+)
+from f1tenth_mj.rl.population_env import policy_vector, reseed
+from f1tenth_mj.rl.replay import PopulationReplay
+from f1tenth_mj.rl.train import check_population, td3_update, train_population
+
+OBS, ACT = 14, 1
+NET = NetworkConfig(hidden_sizes=(32, 32))
+
+
+def _batch(members: int, n: int = 16, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    done = torch.rand(members, n, 1, generator=g) < 0.2
+    return TensorDict(
+        {
+            "observation": torch.rand(members, n, OBS, generator=g),
+            "action": torch.rand(members, n, ACT, generator=g) * 2 - 1,
+            "next": {
+                "observation": torch.rand(members, n, OBS, generator=g),
+                "reward": torch.randn(members, n, 1, generator=g),
+                "done": done,
+                "terminated": done,
+                "truncated": torch.zeros_like(done),
+            },
+        },
+        batch_size=[members, n],
+    )
+
+
+def _single_agent(optim: OptimConfig, seed: int):
+    """A single agent as the TorchRL reference builds it: make_actor/make_critic into TD3Loss."""
+    torch.manual_seed(seed)
+    actor = make_actor(OBS, ACT, NET)
+    critics = [make_critic(OBS, ACT, NET) for _ in range(2)]
+    loss, updater = make_loss_module(optim, actor, critics[0])
+    with torch.no_grad():  # TD3Loss draws its second critic afresh; use the one the population drew
+        for name, value in loss.qvalue_network_params.flatten_keys(".").items():
+            for copy, critic in enumerate(critics):
+                value[copy] = dict(critic.named_parameters())[name]
+        loss.target_qvalue_network_params.update_(loss.qvalue_network_params.detach())
+    return loss, updater
+
+
+def test_population_update_is_the_single_agent_update():
+    """Member 1 of a population of three updates exactly as the TorchRL single agent of its seed."""
+    optim = OptimConfig(policy_noise=0.0)  # target smoothing noise is drawn per call: switch it off to compare
+    population, pop_updater = make_population_loss(optim, NET, [4, 7, 9], OBS, ACT)
+    single, single_updater = _single_agent(optim, 7)
+    batch = _batch(3)
+    torch.testing.assert_close(population.value_loss(batch)[0][1].mean(), single.value_loss(batch[1])[0])
+    torch.testing.assert_close(population.actor_loss(batch)[0][1].mean(), single.actor_loss(batch[1])[0])
+
+    pop_actor, pop_critic = make_optimizers(optim, population)
+    one_actor, one_critic = make_optimizers(optim, single)
+    for i in range(4):
+        batch = _batch(3, seed=i)
+        critic_losses, _ = td3_update(batch, population, pop_critic, pop_actor, pop_updater, update_actor=i % 2 == 1)
+        critic_loss = single.value_loss(batch[1])[0]
+        one_critic.zero_grad()
+        critic_loss.backward()
+        one_critic.step()
+        if i % 2 == 1:
+            actor_loss = single.actor_loss(batch[1])[0]
+            one_actor.zero_grad()
+            actor_loss.backward()
+            one_actor.step()
+            single_updater.step()
+        torch.testing.assert_close(critic_losses[1], critic_loss.detach(), rtol=1e-4, atol=1e-6)
+    observation = TensorDict(observation=torch.rand(3, 5, OBS), batch_size=[3, 5])
+    with torch.no_grad():
+        together = population.actor_network(observation)["action"][1]
+        alone = single.actor_network(observation[1])["action"]
+    torch.testing.assert_close(together, alone, rtol=1e-4, atol=1e-5)
+
+
+def test_members_start_as_their_seeds_alone():
+    alone, _ = make_population_loss(OptimConfig(), NET, [5], OBS, ACT)
+    together, _ = make_population_loss(OptimConfig(), NET, [3, 5], OBS, ACT)
+    for a, b in zip(alone.state_dict().values(), together.state_dict().values()):
+        if a.dim() >= 3:  # member-stacked weights (members first, or after the twin critics' axis)
+            axis = 0 if a.shape[0] == 1 else 1
+            torch.testing.assert_close(a.select(axis, 0), b.select(axis, 1))
+    # and different seeds start differently
+    assert not torch.equal(together.actor_network_params.flatten_keys(".")["module.0.module.0.weight"][0],
+                           together.actor_network_params.flatten_keys(".")["module.0.module.0.weight"][1])  # fmt: skip
+
+
+def test_population_members_must_share_the_algorithm():
+    a = TrainConfig(env=EnvConfig(seed=0))
+    b = TrainConfig(env=EnvConfig(seed=1, task="no_racing"))
+    check_population([a, b])  # environments may differ
+    c = TrainConfig(optim=OptimConfig(batch_size=64))
+    with pytest.raises(ValueError, match="member 0 has optim.batch_size=100, member 1 has 64"):
+        check_population([a, c])
+
+
+def test_population_env_gives_the_tasks_transitions():
+    """Member 1's steps are those of its dm_control task alone, episode seeded as the population seeds it."""
+    cfgs = [EnvConfig(task="cth_mincurve", simulator="kinematic", seed=s) for s in (2, 5)]
+    env = make_population_env(cfgs, first_episodes=[0, 3])
+    reference = tasks.load("cth_mincurve", simulator="kinematic", seed=5)
+    td = env.reset()
+    reseed(reference.task.random, np.random.SeedSequence([5, 3]))
+    expected = policy_vector(reference.reset().observation)
+    np.testing.assert_array_equal(td["observation"][1].numpy(), expected)
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (25, 2, 1)).astype(np.float32)
+    for action in actions:
+        td["action"] = torch.from_numpy(action)
+        td = env.step(td)
+        step = reference.step(action[1])
+        np.testing.assert_array_equal(td["next", "observation"][1].numpy(), policy_vector(step.observation))
+        assert td["next", "reward"][1].item() == pytest.approx(step.reward)
+        if step.last():
+            break
+        td = td["next"].exclude("reward", "done", "terminated", "truncated")
+    check_env_specs(env)
+
+
+def test_exploration_noise_kinds():
+    white = ExplorationNoise("gaussian", 0.3, seeds=[0])
+    ou = ExplorationNoise("ou", 0.3, seeds=[0], theta=0.15)
+    held = ExplorationNoise("held", 0.3, seeds=[0], hold=4)
+    for noise in (white, ou, held):
+        noise.reset([0])
+    draws = {name: np.array([n.sample()[0, 0] for _ in range(4000)]) for name, n in [("w", white), ("o", ou), ("h", held)]}
+    for values in draws.values():  # one per-step scale for every kind
+        assert values.std() == pytest.approx(0.3, rel=0.15)
+    lag1 = {k: np.corrcoef(v[:-1], v[1:])[0, 1] for k, v in draws.items()}
+    assert abs(lag1["w"]) < 0.1 and lag1["o"] > 0.75 and lag1["h"] > 0.6
+    assert np.all(draws["h"][:4] == draws["h"][0]) and draws["h"][4] != draws["h"][3]
+    again = ExplorationNoise("ou", 0.3, seeds=[0], theta=0.15)
+    again.reset([0])
+    assert [again.sample()[0, 0] for _ in range(5)] == pytest.approx(draws["o"][:5].tolist())
+
+
+def test_replay_keeps_members_apart_and_round_trips():
+    buffer = PopulationReplay(members=2, capacity=5, seed=0)
+    for i in range(8):  # member 0 wraps its ring, member 1 keeps every other step
+        step = TensorDict({"x": torch.tensor([[float(i)], [100.0 + i]])}, batch_size=[2])
+        buffer.extend(step, keep=torch.tensor([True, i % 2 == 0]))
+    assert buffer.sizes.tolist() == [5, 4]
+    batch = buffer.sample(200)
+    assert set(batch["x"][0].reshape(-1).tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0}
+    assert set(batch["x"][1].reshape(-1).tolist()) == {100.0, 102.0, 104.0, 106.0}
+    copy = PopulationReplay(members=2, capacity=5, seed=0)
+    for k in range(2):
+        copy.load_member_state(k, buffer.member_state(k))
+    copy.set_generator_state(buffer.generator_state())
+    torch.testing.assert_close(copy.sample(50)["x"], buffer.sample(50)["x"])
+    with pytest.raises(ValueError, match="every member needs a stored transition"):
+        PopulationReplay(2, 5, 0).sample(3)
+
+
+def _configs(steps: int, seeds=(3, 4)) -> list[TrainConfig]:
+    return [
+        TrainConfig(
+            env=EnvConfig(task=task, simulator="kinematic", seed=seed),
+            collector=CollectorConfig(steps=steps, warmup_steps=30, warmup_policy="actor"),
+            network=NET,
+            optim=OptimConfig(batch_size=16, exploration_kind="ou", exploration_noise=0.3, updates_per_step=2),
+            logging=LoggingConfig(checkpoint_every=40, log_every=20, progress_bar=False),
+        )
+        for task, seed in zip(("cth_mincurve", "no_racing"), seeds)
+    ]
+
+
+def test_population_resumes_exactly_and_members_evaluate_as_runs(tmp_path):
+    whole = [tmp_path / "whole" / str(k) for k in range(2)]
+    cut = [tmp_path / "cut" / str(k) for k in range(2)]
+    summaries = train_population(_configs(100), whole)
+    train_population(_configs(50), cut)  # stops mid-episode: the running episode is replayed on resume
+    train_population(_configs(100), cut, resume=True)
+    assert [s["steps"] for s in summaries] == [100, 100]
+    for a, b in zip(whole, cut):
+        for name in ("episodes.csv", "updates.csv"):
+            assert (a / name).read_text() == (b / name).read_text()
+        state_a = torch.load(checkpoint.checkpoint_path(a, 100), weights_only=True)
+        state_b = torch.load(checkpoint.checkpoint_path(b, 100), weights_only=True)
+        for key, value in state_a["loss"].items():
+            torch.testing.assert_close(state_b["loss"][key], value, rtol=0, atol=0)
+        assert state_a["counters"] == state_b["counters"] and state_a["counters"]["updates"] == 2 * (100 - 30 + 1)
+    # updates_per_step is what the run did: two critic updates per step once the warm-up is over.
+    assert state_a["config"]["optim"]["updates_per_step"] == 2
+
+    # A member's checkpoint evaluates as a single run's: its actor acts as the member did in the population.
+    policy = checkpoint.load_policy(checkpoint.checkpoint_path(whole[1], 100))
+    assert policy.meta["task"] == "no_racing"
+    loss, _ = make_population_loss(OptimConfig(), NET, [0, 0], OBS, ACT)
+    loss.load_state_dict({**loss.state_dict(), **_stacked(whole)})
+    observation = {"speed": [0.3], "steering": [0.1], "pp_speed": [0.4], "pp_steering": [-0.2], "ranges": np.linspace(0.1, 1, 10)}
+    vector = torch.from_numpy(policy_vector(observation)).expand(2, 1, OBS)
+    with torch.no_grad():
+        expected = loss.actor_network(TensorDict(observation=vector, batch_size=[2, 1]))["action"][1, 0]
+    np.testing.assert_allclose(policy(observation), expected.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def _stacked(run_dirs):
+    from f1tenth_mj.rl.ensemble import stack_loss_states
+
+    return stack_loss_states([torch.load(checkpoint.checkpoint_path(d, 100), weights_only=True)["loss"] for d in run_dirs])
+
+
+def test_a_population_resumes_only_from_one_step(tmp_path):
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    train_population(_configs(40), dirs)
+    checkpoint.checkpoint_path(dirs[1], 40).unlink()
+    with pytest.raises(ValueError, match="no resumable checkpoint"):
+        train_population(_configs(80), dirs, resume=True)
