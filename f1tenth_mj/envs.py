@@ -58,6 +58,8 @@ class RacingPhysics(control.Physics):
     def __init__(self, sim: Simulator):
         self.sim = sim
         self._references = (0.0, 0.0)
+        self._replay = None  # the kinematic car's stand-in in the MuJoCo scene, made on the first render
+        self._renderer = None  # ((camera, width, height), render.FrameRenderer)
 
     def set_control(self, control):
         """Sets the (speed, steering) references held until the next decision."""
@@ -82,6 +84,42 @@ class RacingPhysics(control.Physics):
     def state(self) -> SimState:
         """The simulator's state."""
         return self.sim.state
+
+    def scene(self):
+        """(model, data) of the MuJoCo scene showing the car now: the MuJoCo car's own, or the kinematic car
+        posed in it (render.PoseReplay) with the obstacles where the simulator placed them."""
+        if hasattr(self.sim, "data"):
+            return self.sim.model, self.sim.data
+        import mujoco  # noqa: PLC0415
+
+        from f1tenth_mj import render  # noqa: PLC0415  (its GL set-up is only for physics that render)
+
+        if self._replay is None:
+            self._replay = render.PoseReplay(self.sim.track, self.sim.params, self.sim.config)
+        model, data = self._replay.model, self._replay.show(self.state, np.zeros((0, 3)))
+        # The kinematic model keeps its obstacles in the same slots of its own copy of the track scene.
+        placed = self.sim.batch.data
+        data.mocap_pos[:], data.mocap_quat[:] = placed.mocap_pos, placed.mocap_quat
+        mujoco.mj_kinematics(model, data)
+        return model, data
+
+    def render(self, height: int = 240, width: int = 320, camera_id: str = "chase") -> np.ndarray:
+        """An (height, width, 3) uint8 image, as dm_control's Physics.render, from the car's "chase" camera, the
+        track's "top" camera, or "both" side by side (width doubled)."""
+        from f1tenth_mj import render  # noqa: PLC0415
+
+        model, data = self.scene()
+        key = (camera_id, width, height)
+        if self._renderer is None or self._renderer[0] != key:
+            self.free()
+            self._renderer = key, render.FrameRenderer(model, camera_id, width, height)
+        return self._renderer[1].frame(data)
+
+    def free(self) -> None:
+        """Frees the GL context of render (the next render makes a new one)."""
+        if self._renderer is not None:
+            self._renderer[1].close()
+            self._renderer = None
 
 
 class RacingTask(base.Task):
