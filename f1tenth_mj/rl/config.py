@@ -17,6 +17,7 @@ from typing import Any
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
 WARMUP_POLICIES = ("uniform", "actor")
 NOISE_KINDS = ("gaussian", "ou", "held")
+LOGGERS = ("csv", "tensorboard")
 
 
 @dataclasses.dataclass
@@ -109,6 +110,8 @@ class LoggingConfig:
     """Episodes in the moving average of training_curve.png and of the completion rate."""
     progress_bar: bool = True
     """Show a tqdm progress bar."""
+    logger: str = "csv"
+    """TorchRL logger of losses, returns, completion rate and lap times: csv or tensorboard (RUN_DIR/logs)."""
 
 
 @dataclasses.dataclass
@@ -151,6 +154,8 @@ class TrainConfig:
             raise ValueError(f"optim.exploration_noise must be >= 0, got {self.optim.exploration_noise}")
         if not 0 < self.optim.exploration_theta <= 1:
             raise ValueError(f"optim.exploration_theta must be in (0, 1], got {self.optim.exploration_theta}")
+        if self.logging.logger not in LOGGERS:
+            raise ValueError(f"logging.logger must be one of {LOGGERS}, got {self.logging.logger!r}")
         if self.network.activation not in ACTIVATIONS:
             raise ValueError(f"network.activation must be one of {ACTIVATIONS}, got {self.network.activation!r}")
         if not self.network.hidden_sizes or min(self.network.hidden_sizes) < 1:
@@ -210,7 +215,7 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
             kwargs = dict(
                 dest=f"{section.name}.{field.name}",
                 default=argparse.SUPPRESS,
-                help=docs[field.name],
+                help=f"{docs[field.name]} (default: {default})",
                 metavar=None if isinstance(default, bool) else field.name.upper(),
             )
             if isinstance(default, bool):
