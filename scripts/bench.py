@@ -26,6 +26,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from f1tenth_mj.assets import builtin_tracks  # noqa: E402
+from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.plan.raceline import Raceline  # noqa: E402
 from f1tenth_mj.planners.pure_pursuit import LOOKAHEAD, PurePursuit  # noqa: E402
 from f1tenth_mj.sim import make_simulator  # noqa: E402
@@ -109,7 +110,7 @@ def batched_rtf(track, n_cars: int, seconds: float) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     parser.add_argument("--track", default=None,
                         help="built-in track name or map YAML (default: the first built-in track, else Porto)")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per measurement")

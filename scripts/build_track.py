@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from f1tenth_mj import scene
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.plan.mincurv import clearance
 from f1tenth_mj.plan.raceline import SAFETY_MARGIN, centerline_plan, plan_raceline
 from f1tenth_mj.plan.speed import SpeedLimits
@@ -27,7 +28,7 @@ def parse_point(text: str) -> tuple[float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("map", metavar="MAP_OR_NAME", help="map YAML path or built-in track name")
     parser.add_argument("--out", type=Path, required=True, help="folder to write the outputs into")
     parser.add_argument("--centerline", type=Path, help="center-line CSV (race-track database format) to use instead of extracting")

@@ -23,6 +23,7 @@ from pathlib import Path  # noqa: E402
 
 from tqdm import tqdm  # noqa: E402
 
+from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.evaluation import benchmark, plots, tables  # noqa: E402
 from f1tenth_mj.evaluation.agents import AgentSpec  # noqa: E402
 from f1tenth_mj.rl.logs import plot_training_curve  # noqa: E402
@@ -30,15 +31,36 @@ from f1tenth_mj.rl.logs import plot_training_curve  # noqa: E402
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("agents", nargs="+", metavar="AGENT",
                         help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
     benchmark.add_setup_flags(parser)
+    # A training run brings its own track and simulator (its config.json): --track is needed only without one.
+    actions = {action.dest: action for action in parser._actions}
+    actions["track"].required = False
+    actions["track"].help += " (default: the training runs')"
+    actions["simulator"].default = None
+    actions["simulator"].help += " (default: the training runs', else mujoco)"
     parser.add_argument("--laps", type=int, default=1000, help="episodes per agent, each one lap from the start")
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    for name, fallback in (("track", None), ("simulator", "mujoco")):
+        if getattr(args, name) is None:
+            setattr(args, name, _from_runs(parser, args.agents, name, fallback))
+    return args
+
+
+def _from_runs(parser: argparse.ArgumentParser, agents: list[str], name: str, fallback: str | None) -> str:
+    """The track or simulator that the training runs among the agents share (fallback when there is none)."""
+    configs = [Path(agent.partition(":")[0]) / "config.json" for agent in agents]
+    values = {json.loads(config.read_text())["env"][name] for config in configs if config.is_file()}
+    if len(values) > 1:
+        parser.error(f"the training runs differ in {name} ({', '.join(sorted(values))}): give --{name}")
+    if not values and fallback is None:
+        parser.error(f"give --{name} (only a training run brings its own)")
+    return values.pop() if values else fallback
 
 
 def write_episodes(path: Path, episodes: list[benchmark.Episode]) -> None:

@@ -3,11 +3,12 @@
 import argparse
 
 from f1tenth_mj import trackgen
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.assets import TRACKS_DIR
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("names", nargs="*", help="tracks to draw (default: all built-in specs)")
     args = parser.parse_args()
     for name in args.names or trackgen.BUILTIN:

@@ -11,12 +11,13 @@ import time
 from pathlib import Path
 
 from f1tenth_mj import render  # first: it chooses the OpenGL back end before mujoco is imported
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.evaluation import benchmark
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("agent", help="pure_pursuit, follow_the_gap, or a training run folder (RUN_DIR[:CHECKPOINT])")
     benchmark.add_setup_flags(parser)
     parser.add_argument("--episode", type=int, default=0, help="episode index of the evaluation to render")

@@ -17,13 +17,14 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: videos render offscreen
 
+from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.experiments import Protocol, readme_tables, reproduce  # noqa: E402
 from f1tenth_mj.readme import replace_block  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line; unset options keep the protocol's (or --quick's) defaults."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--track", help="built-in track name or map YAML (default: oval_small with --quick)")
     parser.add_argument("--quick", action="store_true", help="small version: one seed, few steps and laps")
     parser.add_argument("--out", type=Path, required=True, help="results folder")

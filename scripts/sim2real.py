@@ -17,6 +17,7 @@ import math
 import re
 from pathlib import Path
 
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation.agents import AgentSpec
 from f1tenth_mj.sim2real import closed_loop, open_loop, report, transfer
@@ -25,7 +26,7 @@ from f1tenth_mj.vehicle import VehicleParams
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--track", required=True, help="built-in track name or map YAML path for the closed loop")
     parser.add_argument("--agents", nargs="*", default=[], metavar="RUN_DIR", help="training run directories")
     parser.add_argument("--laps", type=int, default=10, help="episodes per agent and simulator, the same seeds in both")

@@ -12,13 +12,14 @@ import argparse
 import json
 from pathlib import Path
 
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
 from f1tenth_mj.rl.train import train
 
 
 def parse_args() -> argparse.Namespace:
     """Command-line flags: the run folder, --resume, and one flag per config field."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--out", type=Path, help="Run folder for config, logs, checkpoints and plot.")
     parser.add_argument("--resume", type=Path, help="Run folder to continue from its last checkpoint.")
     add_config_flags(parser)
