@@ -282,10 +282,10 @@ def _findings(rows: list[dict], task_names, obstacles: bool, paper: bool) -> lis
             theirs = paper_time[a] < paper_time[b] if paper and paper_time.get(a) and paper_time.get(b) else None
             lines.append(f"- {tables.row_name(a)} faster than {tables.row_name(b)}: {_verdict(ours, theirs)}")
     if obstacles:
-        done = {t: r["% Complete"] for t, r in by_task.items()}
-        safest = max(done, key=lambda t: done[t] or 0)
-        lines.append(f"- Highest completion: {tables.row_name(safest)} ({done[safest]}%)"
-                     + (" (paper: CTH (center line), 99.9%)" if paper else ""))
+        done = {t: r["% Complete"] or 0 for t, r in by_task.items()}
+        safest = max(done, key=done.get)
+        best = f"{tables.row_name(safest)} ({done[safest]}%)" if done[safest] > 0 else "none, no agent completes a lap"
+        lines.append(f"- Highest completion: {best}" + (" (paper: CTH (center line), 99.9%)" if paper else ""))
     return lines
 
 
@@ -310,8 +310,10 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         text += ["What the numbers say:", "", *_findings(rows, protocol.tasks, obstacles, paper), ""]
     if "transfer" in summary:
         text += [tables.to_markdown(summary["transfer"], "Sim-to-sim transfer (Benchmark 2)"), ""]
-    text += ["Figures: `figures/` (training curves, trajectories with and without obstacles); video: "
-             "`best_agent.mp4` (the agent of Benchmark 2 that completes the most laps).", ""]
+    figures = "Figures: `figures/` (training curves, trajectories with and without obstacles)"
+    if "video" in summary:
+        figures += "; video: `best_agent.mp4` (the agent of Benchmark 2 that completes the most laps)"
+    text += [figures + ".", ""]
     return "\n".join(text)
 
 
