@@ -75,6 +75,7 @@ class GymRacingEnv(gym.Env):
         self.render_mode = render_mode
         self.camera, self.width, self.height = camera, width, height
         self._viewer = None
+        self._ended = True  # until the first reset
         # One step is one planner decision.
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.env.control_timestep())}
 
@@ -103,12 +104,17 @@ class GymRacingEnv(gym.Env):
             # All of the task's randomness comes from its RandomState; reseeded in place, as others hold it.
             self.env.task.random.seed(seed)
         result = self._split(self.env.reset().observation)
+        self._ended = False
         if self.render_mode == "human":
             self._show()
         return result
 
     def step(self, action):
+        if self._ended:
+            # dm_env would start a new episode here, with neither reward nor a seed of the user's choosing.
+            raise gym.error.ResetNeeded("the episode has ended (or not begun): call reset() before step()")
         timestep = self.env.step(np.asarray(action, np.float32))
+        self._ended = timestep.last()
         observation, info = self._split(timestep.observation)
         terminated = timestep.last() and timestep.discount == 0.0
         truncated = timestep.last() and not terminated
@@ -137,6 +143,7 @@ class GymRacingEnv(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+        self._ended = True  # until the first reset
 
 
 def register_envs() -> tuple[str, ...]:

@@ -58,6 +58,8 @@ def test_the_bounds_hold_the_policy_inputs_and_the_outcome_is_in_info(simulator)
         if info["crashed"]:
             assert terminated and info["lap_time"] == 0.0
     assert outcomes == {"lap", "crash"}
+    with pytest.raises(gym.error.ResetNeeded):
+        env.unwrapped.step(np.zeros(1, np.float32))
     # The policy's inputs only: speed, steering, pure pursuit's speed and steering, the 10 ranges.
     assert env.observation_space.shape == (14,)
     env.close()
