@@ -55,7 +55,8 @@ class GymRacingEnv(gym.Env):
 
     task: a task name (loaded with tasks.load(task, **load_options): track, simulator, obstacles, seed, ...)
     or a dm_control environment of one. render_mode "rgb_array" returns (height, width, 3) images from
-    `camera` ("chase", "top" or "both": width doubled); "human" shows the scene in MuJoCo's viewer.
+    `camera` ("chase", "top" or "both": width doubled); "human", offered where a display exists, shows the
+    scene in MuJoCo's viewer at every step.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"] if has_display() else ["rgb_array"], "render_fps": 10}
