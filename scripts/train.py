@@ -14,13 +14,14 @@ import dataclasses
 import json
 from pathlib import Path
 
+from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
 from f1tenth_mj.rl.train import train_population
 
 
 def parse_args() -> argparse.Namespace:
     """Command-line flags: the run folder, --resume, the population, and one flag per config field."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--out", type=Path, help="Run folder (a population: the folder of its members' run folders).")
     parser.add_argument("--resume", type=Path, help="Run folder to continue from its last checkpoint.")
     parser.add_argument("--tasks", nargs="+", metavar="TASK", help="Train several tasks together (instead of --task).")
