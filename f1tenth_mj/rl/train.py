@@ -39,6 +39,7 @@ from f1tenth_mj.rl.factories import (
     make_population_env,
     make_population_loss,
 )
+from f1tenth_mj.rl.loggers import log_episode, log_losses, make_logger
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
 from f1tenth_mj.rl.replay import PopulationReplay
 
@@ -206,6 +207,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     for config, run_dir in zip(configs, run_dirs):
         config.save(run_dir / "config.json")
 
+    loggers = [make_logger(shared.logging, d) for d in run_dirs]
     episodes_logs = [CsvLog(d / "episodes.csv", EPISODE_FIELDS) for d in run_dirs]
     updates_logs = [CsvLog(d / "updates.csv", UPDATE_FIELDS) for d in run_dirs]
     for k in range(members):
@@ -271,6 +273,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             row = episode_row(counters["episodes"][k], counters["steps"], float(running_return[k]), int(running_length[k]), status, truncated)
             episodes_logs[k].append(row)
             recent[k].append(row["completed"])
+            log_episode(loggers[k], row, sum(recent[k]) / len(recent[k]))
             counters["episodes"][k] += 1
             running_return[k], running_length[k] = 0.0, 0
             noise.reset([k])
@@ -294,19 +297,23 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 critic_mean = torch.stack(critic_losses).mean(0)
                 actor_mean = torch.stack(actor_losses).mean(0) if actor_losses else torch.full((members,), float("nan"))
                 for k, log in enumerate(updates_logs):
-                    log.append(
-                        {
-                            "step": counters["steps"],
-                            "updates": counters["updates"],
-                            "critic_loss": critic_mean[k].item(),
-                            "actor_loss": actor_mean[k].item(),
-                        }
-                    )
+                    row = {
+                        "step": counters["steps"],
+                        "updates": counters["updates"],
+                        "critic_loss": critic_mean[k].item(),
+                        "actor_loss": actor_mean[k].item(),
+                    }
+                    log.append(row)
+                    log_losses(loggers[k], row)
             if counters["steps"] % every_log == 0:
                 critic_losses, actor_losses = [], []
         if counters["steps"] % every_checkpoint == 0 or done:
             save()
+            for logger in loggers:
+                logger.flush()
     bar.close()
+    for logger in loggers:
+        logger.close()
 
     wall = time.perf_counter() - started
     summaries = []
