@@ -34,6 +34,9 @@ STATUS_KEYS = ("crashed", "lap_complete", "physics_failure", "lap_time", "progre
 REFERENCES = ("centerline", "mincurve")
 """The reference lines a reward signal can measure against."""
 
+STARTS = ("line", "random")
+"""Where an episode starts: at rest on the start line, or at rest at a uniformly random arc length of the center line."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Course:
@@ -123,7 +126,11 @@ class RacingPhysics(control.Physics):
 
 
 class RacingTask(base.Task):
-    """One lap from the start pose at rest: crash -1, lap complete +1, otherwise the reward signal."""
+    """One lap from a pose at rest (`start`): crash -1, lap complete +1, otherwise the reward signal.
+
+    start="line" starts on the start line; start="random" on the center line at a uniformly random arc length,
+    heading along it (a lap is then one length of driving from there), with the obstacles clear of that start.
+    """
 
     def __init__(
         self,
@@ -134,9 +141,12 @@ class RacingTask(base.Task):
         obstacles: bool,
         time_limit: float,
         random=None,
+        start: str = "line",
     ):
         if reference not in REFERENCES:
             raise ValueError(f"unknown reference line {reference!r}; choose one of {REFERENCES}")
+        if start not in STARTS:
+            raise ValueError(f"unknown start {start!r}; choose one of {', '.join(STARTS)}")
         super().__init__(random=random)
         self.course = course
         self.reward_fn = reward_fn
@@ -144,6 +154,8 @@ class RacingTask(base.Task):
         self.planner = planner
         self.obstacles = obstacles
         self.time_limit = time_limit
+        self.start = start
+        self.start_pose = course.track.start_pose
         self.obstacle_positions = np.zeros((0, 3))
         self._follower_refs = (0.0, 0.0)
         self._steering_ref = 0.0
@@ -151,13 +163,19 @@ class RacingTask(base.Task):
 
     def initialize_episode(self, physics: RacingPhysics):
         config = physics.sim.config
+        track = self.course.track
+        start_s = 0.0
+        if self.start == "random":
+            start_s = float(self.random.uniform(0.0, track.length))
+            x, y = track.centerline.point_at(start_s)
+            self.start_pose = (float(x), float(y), float(track.centerline.heading_at(start_s)))
         if self.obstacles:
             rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
             count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
-            self.obstacle_positions = sample_obstacles(self.course.track, rng, count, size=config.obstacle_size)
+            self.obstacle_positions = sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s)
         else:
             self.obstacle_positions = np.zeros((0, 3))
-        state = physics.sim.reset(obstacles=self.obstacle_positions)
+        state = physics.sim.reset(pose=self.start_pose, obstacles=self.obstacle_positions)
         self._follower_refs = self.planner.follow(state)
         self._steering_ref = 0.0
         self._s_before = self._reference_s(state)
@@ -248,18 +266,24 @@ def make_environment(
     params: VehicleParams | None = None,
     config: SimConfig | None = None,
     lookahead: float = 1.0,
+    speed_rule: str = "raceline",
+    start: str = "line",
 ) -> control.Environment:
-    """A dm_env environment of one reward signal on one track and simulator."""
+    """A dm_env environment of one reward signal on one track and simulator.
+
+    speed_rule: the modification planner's speed reference (planners.modification.SPEED_RULES);
+    start: where episodes start (STARTS).
+    """
     params = params or VehicleParams()
     config = config or SimConfig(num_beams=num_beams)
     course = load_course(str(track), params)
     sim = make_simulator(simulator, course.track, params, config)
     follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, max_steering=params.max_steering)
-    planner = ModificationPlanner(follower, params, config)
+    planner = ModificationPlanner(follower, params, config, speed_rule=speed_rule)
     if time_limit is None:
         time_limit = 3.0 * course.mincurve.lap_time + 5.0
     if not time_limit > 0:
         raise ValueError(f"time_limit must be positive, got {time_limit!r}")
     random = np.random.RandomState(seed) if seed is not None else None
-    task = RacingTask(course, reward_fn, reference, planner, obstacles, time_limit, random=random)
+    task = RacingTask(course, reward_fn, reference, planner, obstacles, time_limit, random=random, start=start)
     return control.Environment(RacingPhysics(sim), task, n_sub_steps=config.planner_every)

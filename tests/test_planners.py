@@ -119,3 +119,34 @@ def test_follow_the_gap_completes_most_laps_with_obstacles_on_the_small_track(si
     episodes = benchmark.evaluate(setup, laps=20, workers=1)
     assert all(e.num_obstacles >= 3 for e in episodes)
     assert sum(e.outcome == "completed" for e in episodes) >= 14
+
+
+def _modification_planner(speed_rule, **kw):
+    from f1tenth_mj.planners.modification import ModificationPlanner
+
+    follower = lambda state: (5.0, 0.1)  # noqa: E731  (a fixed follower: the planner's rule alone is tested)
+    return ModificationPlanner(follower, PARAMS, SimConfig(), speed_rule=speed_rule, **kw)
+
+
+def test_the_steering_speed_rule_slows_the_car_in_proportion_to_the_modified_steering():
+    raceline = _modification_planner("raceline")
+    assert raceline.references((5.0, 0.1), [0.5]) == pytest.approx((5.0, 0.1 + 0.5 * PARAMS.max_steering))
+    rule = _modification_planner("steering", v_max_planner=6.0, f_s=0.9)
+    mu = PARAMS.plan_grip * PARAMS.friction
+    for action in (0.5, -0.9):
+        speed, steering = rule.references((5.0, 0.1), [action])
+        assert steering == pytest.approx(np.clip(0.1 + action * PARAMS.max_steering, -0.4, 0.4))
+        expected = min(6.0, 0.9 * np.sqrt(mu * 9.81 * PARAMS.wheelbase / np.tan(abs(steering))))
+        assert speed == pytest.approx(expected)
+        assert speed < 5.0  # these turns are tighter than the racing line allows at its speed
+    # Straight ahead the planner's cap holds; the rule is symmetric in the steering's sign.
+    assert rule.references((5.0, 0.0), [0.0])[0] == 6.0
+    assert rule.references((0.0, 0.2), [0.0])[0] == pytest.approx(rule.references((0.0, -0.2), [0.0])[0])
+    assert _modification_planner("steering", v_max_planner=3.0).references((5.0, 0.0), [0.0])[0] == 3.0
+
+
+def test_unknown_speed_rules_and_bad_planner_settings_are_refused():
+    with pytest.raises(ValueError, match="unknown speed_rule 'fast'"):
+        _modification_planner("fast")
+    with pytest.raises(ValueError, match="f_s must be positive"):
+        _modification_planner("steering", f_s=0.0)

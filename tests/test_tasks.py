@@ -139,3 +139,47 @@ def test_gymnasium_adapter_passes_env_checker():
     first, _ = env.reset(seed=5)
     again, _ = env.reset(seed=5)
     np.testing.assert_array_equal(first, again)
+
+
+def test_speed_rule_and_start_options_reach_the_task_and_bad_values_are_refused():
+    env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", seed=0, speed_rule="steering")
+    assert env.task.planner.speed_rule == "steering"
+    timestep = env.reset()
+    env.step(np.ones(1, np.float32))  # hard left
+    speed_ref, steering_ref = env.physics._references
+    pp_steering = timestep.observation["pp_steering"][0] * 0.4
+    assert steering_ref == pytest.approx(min(pp_steering + 0.4, 0.4), abs=1e-6)
+    # The speed follows the modified steering, not the racing line's speed.
+    assert speed_ref == pytest.approx(env.task.planner.steering_speed(steering_ref))
+    assert speed_ref != pytest.approx(timestep.observation["pp_speed"][0] * 7.0, abs=0.01)
+    with pytest.raises(ValueError, match="unknown speed_rule 'fast'"):
+        tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", speed_rule="fast")
+    with pytest.raises(ValueError, match="unknown start 'pit'"):
+        tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", start="pit")
+
+
+@pytest.mark.parametrize("simulator", tasks.SIMULATORS)
+def test_random_starts_lie_on_the_center_line_at_rest_and_obstacles_stay_clear_of_them(simulator):
+    from f1tenth_mj.sim.obstacles import _wrapped
+
+    env = tasks.load("cth_mincurve", track=TRACK, simulator=simulator, seed=5, start="random")
+    line = env.task.course.track.centerline
+    starts = []
+    for _ in range(6):
+        timestep = env.reset()
+        state = env.physics.state
+        projection = line.project(state.pose[:2])
+        assert abs(projection.offset) < 0.02 and state.speed == 0.0
+        assert abs(np.angle(np.exp(1j * (state.pose[2] - projection.heading)))) < 0.05
+        assert not state.crashed and timestep.observation["progress"][0] == 0.0
+        obstacle_s = line.project(env.task.obstacle_positions[:, :2]).s
+        assert len(obstacle_s) >= 3
+        # Clear of the start: nothing within the sampler's 3 m ahead or 1 m behind (plus half a square).
+        assert np.all((_wrapped(obstacle_s - projection.s, line.length) > 3.0) |
+                      (_wrapped(obstacle_s - projection.s, line.length) < -1.0))
+        starts.append(projection.s)
+    assert np.ptp(starts) > line.length / 4  # spread around the lap
+    # The default still starts every episode on the start line.
+    line_env = tasks.load("cth_mincurve", track=TRACK, simulator=simulator, seed=5)
+    line_env.reset()
+    np.testing.assert_allclose(line_env.physics.state.pose, env.task.course.track.start_pose, atol=1e-9)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 
 import numpy as np
@@ -12,14 +13,33 @@ from f1tenth_mj.vehicle import VehicleParams
 POLICY_KEYS = ("speed", "steering", "pp_speed", "pp_steering", "ranges")
 """The paper's state vector, in the order the network reads it."""
 
+SPEED_RULES = ("raceline", "steering")
+"""How the planner sets the speed reference: the path follower's (racing-line) speed, or from the modified steering."""
+
+GRAVITY = 9.81
+
 
 class ModificationPlanner:
-    """delta_ref = clip(delta_pp + action * delta_max); v_ref = v_pp (the paper's text)."""
+    """delta_ref = clip(delta_pp + action * delta_max); the speed reference by `speed_rule`.
 
-    def __init__(self, path_follower, params: VehicleParams, config: SimConfig):
+    - "raceline": v_ref = v_pp, the path follower's speed (the paper's text).
+    - "steering": v_ref = min(v_max_planner, f_s sqrt(mu g L / tan|delta_ref|)) with mu the share of the
+      friction the plan uses (plan_grip x friction) and L the wheelbase (the paper's code): steering costs speed.
+    """
+
+    def __init__(self, path_follower, params: VehicleParams, config: SimConfig, speed_rule: str = "raceline",
+                 v_max_planner: float = 6.0, f_s: float = 0.9):
+        if speed_rule not in SPEED_RULES:
+            raise ValueError(f"unknown speed_rule {speed_rule!r}; choose one of {', '.join(SPEED_RULES)}")
+        for name, value in (("v_max_planner", v_max_planner), ("f_s", f_s)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value!r}")
         self.path_follower = path_follower
         self.params = params
         self.config = config
+        self.speed_rule = speed_rule
+        self.v_max_planner = v_max_planner
+        self.f_s = f_s
 
     def follow(self, state: SimState) -> tuple[float, float]:
         """The path follower's (speed, steering) references for this state."""
@@ -44,4 +64,16 @@ class ModificationPlanner:
         pp_speed, pp_steering = follower_refs
         delta_max = self.params.max_steering
         correction = float(np.asarray(action, dtype=np.float64).reshape(-1)[0]) * delta_max
-        return pp_speed, float(np.clip(pp_steering + correction, -delta_max, delta_max))
+        steering = float(np.clip(pp_steering + correction, -delta_max, delta_max))
+        if self.speed_rule == "raceline":
+            return pp_speed, steering
+        return self.steering_speed(steering), steering
+
+    def steering_speed(self, steering: float) -> float:
+        """The speed of the "steering" rule: the planner's cap, or f_s of the friction-limited speed of the turn."""
+        tan = math.tan(abs(steering))
+        if not math.isfinite(tan):  # a NaN action: the simulator flags the step, the speed only has to be a number
+            return self.v_max_planner
+        mu = self.params.plan_grip * self.params.friction
+        limit = self.f_s * math.sqrt(mu * GRAVITY * self.params.wheelbase / tan) if tan > 0 else math.inf
+        return min(self.v_max_planner, limit)

@@ -22,11 +22,12 @@ def sample_obstacles(
     window: float = _CAR.length,
     margin: float = 0.05,
     max_tries: int = 200,
+    start_s: float = 0.0,
 ) -> np.ndarray:
     """Squares (count, 3) as x, y, yaw of their centres, yaw along the center line's heading (sides along the track).
 
     Each square lies wholly inside the track widths (with `margin` to spare), no part of it within `ahead`
-    metres ahead of the start line (s = 0) or `behind` metres behind it, and squares do not overlap. Among the
+    metres ahead of the start (arc length `start_s`, default the start line) or `behind` metres behind it, and squares do not overlap. Among the
     squares less than `size + window` apart along the line, a gap of at least `min_gap` (default: the car's
     width and 0.4 m) stays free across the width, so the car can always pass. Rejection sampling with at most
     `max_tries` tries per square; raises ValueError when the track leaves no room.
@@ -47,7 +48,7 @@ def sample_obstacles(
             if high < low:
                 continue
             offset = rng.uniform(low, high)
-            if _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, margin):
+            if _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, margin, start_s):
                 placed.append((s, offset))
                 break
         else:
@@ -68,10 +69,10 @@ def _normals_at(line, s: np.ndarray) -> np.ndarray:
     return np.stack([-np.sin(heading), np.cos(heading)], axis=-1)
 
 
-def _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, margin) -> bool:
+def _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, margin, start_s=0.0) -> bool:
     """Whether a square at (s, offset) keeps every rule, given the squares already placed."""
     length = track.length
-    if -behind - half < _wrapped(s, length) < ahead + half:
+    if -behind - half < _wrapped(s - start_s, length) < ahead + half:
         return False
     line = track.centerline
     center = line.point_at(s) + offset * _normals_at(line, np.array([s]))[0]
