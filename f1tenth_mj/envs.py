@@ -22,9 +22,11 @@ from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline
 from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
+from f1tenth_mj.planners.waypoint_follower import WaypointFollower, Waypoints
+from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
 from f1tenth_mj.sim import make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
-from f1tenth_mj.sim.obstacles import sample_obstacles
+from f1tenth_mj.sim.obstacles import sample_obstacles, sample_waypoint_obstacles
 from f1tenth_mj.track import Track, load_track
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -35,7 +37,8 @@ REFERENCES = ("centerline", "mincurve")
 """The reference lines a reward signal can measure against."""
 
 STARTS = ("line", "random")
-"""Where an episode starts: at rest on the start line, or at rest at a uniformly random arc length of the center line."""
+"""Where an episode starts: at rest on the start line, or at rest at a uniformly random arc length of the center
+line (a task also accepts a fixed (x, y, yaw) pose)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,7 +132,9 @@ class RacingTask(base.Task):
     """One lap from a pose at rest (`start`): crash -1, lap complete +1, otherwise the reward signal.
 
     start="line" starts on the start line; start="random" on the center line at a uniformly random arc length,
-    heading along it (a lap is then one length of driving from there), with the obstacles clear of that start.
+    heading along it (a lap is then one length of driving from there), with the obstacles clear of that start;
+    an (x, y, yaw) start is that pose. The preset chooses the obstacle rule, the lap rule and the range noise;
+    waypoints are the reference path of the "waypoints" obstacle rule.
     """
 
     def __init__(
@@ -141,12 +146,19 @@ class RacingTask(base.Task):
         obstacles: bool,
         time_limit: float,
         random=None,
-        start: str = "line",
+        start="line",
+        preset: Preset = Preset(DEFAULT_PRESET),
+        waypoints: Waypoints | None = None,
     ):
         if reference not in REFERENCES:
             raise ValueError(f"unknown reference line {reference!r}; choose one of {REFERENCES}")
-        if start not in STARTS:
-            raise ValueError(f"unknown start {start!r}; choose one of {', '.join(STARTS)}")
+        fixed = not isinstance(start, str)
+        if fixed and not (np.shape(start) == (3,) and np.all(np.isfinite(start))):
+            raise ValueError(f"a start pose must be finite (x, y, yaw), got {start!r}")
+        if not fixed and start not in STARTS:
+            raise ValueError(f"unknown start {start!r}; choose one of {', '.join(STARTS)} or an (x, y, yaw) pose")
+        if preset.obstacle_rule == "waypoints" and waypoints is None:
+            raise ValueError('the "waypoints" obstacle rule needs the waypoints of the reference path')
         super().__init__(random=random)
         self.course = course
         self.reward_fn = reward_fn
@@ -155,7 +167,9 @@ class RacingTask(base.Task):
         self.obstacles = obstacles
         self.time_limit = time_limit
         self.start = start
-        self.start_pose = course.track.start_pose
+        self.start_pose = tuple(float(v) for v in start) if fixed else course.track.start_pose
+        self.preset = preset
+        self.waypoints = waypoints
         self.obstacle_positions = np.zeros((0, 3))
         self._follower_refs = (0.0, 0.0)
         self._steering_ref = 0.0
@@ -169,12 +183,21 @@ class RacingTask(base.Task):
             start_s = float(self.random.uniform(0.0, track.length))
             x, y = track.centerline.point_at(start_s)
             self.start_pose = (float(x), float(y), float(track.centerline.heading_at(start_s)))
-        if self.obstacles:
+        elif not isinstance(self.start, str):
+            start_s = float(track.centerline.project(self.start_pose[:2]).s)
+        if not self.obstacles:
+            self.obstacle_positions = np.zeros((0, 3))
+        elif self.preset.obstacle_rule == "waypoints":
+            rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
+            xy = self.waypoints.xy
+            first = int(np.argmin(np.hypot(*(xy - self.start_pose[:2]).T)))
+            self.obstacle_positions = sample_waypoint_obstacles(
+                xy, rng, size=config.obstacle_size, first=first, grid=track.map)
+        else:
             rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
             count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
-            self.obstacle_positions = sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s)
-        else:
-            self.obstacle_positions = np.zeros((0, 3))
+            self.obstacle_positions = sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s,
+                                                       min_gap=self.preset.obstacle_min_gap)
         state = physics.sim.reset(pose=self.start_pose, obstacles=self.obstacle_positions)
         self._follower_refs = self.planner.follow(state)
         self._steering_ref = 0.0
@@ -182,7 +205,7 @@ class RacingTask(base.Task):
 
     def before_step(self, action, physics: RacingPhysics):
         self._s_before = self._reference_s(physics.state)
-        speed_ref, self._steering_ref = self.planner.references(self._follower_refs, action)
+        speed_ref, self._steering_ref = self.planner.references(self._follower_refs, action, physics.state)
         physics.set_control((speed_ref, self._steering_ref))
 
     def after_step(self, physics: RacingPhysics):
@@ -202,12 +225,15 @@ class RacingTask(base.Task):
     def get_observation(self, physics: RacingPhysics) -> OrderedDict:
         state = physics.state
         observation = self.planner.observe(state, self._follower_refs)
+        noise = self.preset.range_noise / physics.sim.config.max_range
+        if noise > 0:
+            observation["ranges"] += self.random.normal(0.0, noise, observation["ranges"].shape).astype(np.float32)
         lap_complete = self._lap_complete(state)
         status = dict(
             crashed=state.crashed,
             lap_complete=lap_complete,
             physics_failure=state.physics_failure,
-            lap_time=state.lap_times[-1] if lap_complete else 0.0,
+            lap_time=self._lap_time(state) if lap_complete else 0.0,
             progress=state.progress / self.course.track.length,
         )
         for key in STATUS_KEYS:
@@ -231,7 +257,13 @@ class RacingTask(base.Task):
         return None
 
     def _lap_complete(self, state: SimState) -> bool:
+        if self.preset.lap_rule == "near_start":
+            near = np.hypot(state.pose[0] - self.start_pose[0], state.pose[1] - self.start_pose[1])
+            return bool(state.time > self.preset.lap_min_time + 1e-9 and near < self.preset.lap_radius)
         return state.laps >= 1
+
+    def _lap_time(self, state: SimState) -> float:
+        return state.time if self.preset.lap_rule == "near_start" else state.lap_times[-1]
 
     def _reference_s(self, state: SimState) -> float:
         return float(self.reference.project(state.pose[:2]).s)
@@ -262,28 +294,46 @@ def make_environment(
     obstacles: bool = True,
     seed=None,
     time_limit: float | None = None,
-    num_beams: int = 10,
+    num_beams: int | None = None,
     params: VehicleParams | None = None,
     config: SimConfig | None = None,
-    lookahead: float = 1.0,
-    speed_rule: str = "raceline",
-    start: str = "line",
+    lookahead: float | None = None,
+    speed_rule: str | None = None,
+    start=None,
+    preset: str | Preset = DEFAULT_PRESET,
+    waypoints: Waypoints | None = None,
 ) -> control.Environment:
-    """A dm_env environment of one reward signal on one track and simulator.
+    """A dm_env environment of one reward signal on one track and simulator, under a preset (presets.PRESETS).
 
-    speed_rule: the modification planner's speed reference (planners.modification.SPEED_RULES);
-    start: where episodes start (STARTS).
+    Every other keyword left None takes the preset's value: num_beams (replaces the preset's SimConfig beams),
+    params, config, lookahead, speed_rule (planners.modification.SPEED_RULES), start (STARTS or an (x, y, yaw)
+    pose), time_limit. waypoints: the reference path of the "waypoints" follower and obstacle rule (default the
+    racing line resampled every preset.waypoint_spacing).
     """
-    params = params or VehicleParams()
-    config = config or SimConfig(num_beams=num_beams)
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    params = params or preset.vehicle
+    config = config or preset.sim
+    if num_beams is not None:
+        config = dataclasses.replace(config, num_beams=num_beams)
+    lookahead = preset.lookahead if lookahead is None else lookahead
     course = load_course(str(track), params)
     sim = make_simulator(simulator, course.track, params, config)
-    follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, max_steering=params.max_steering)
-    planner = ModificationPlanner(follower, params, config, speed_rule=speed_rule)
+    if preset.follower == "waypoints" or preset.obstacle_rule == "waypoints":
+        waypoints = waypoints or Waypoints.from_raceline(course.mincurve, preset.waypoint_spacing)
+    if preset.follower == "waypoints":
+        follower = WaypointFollower(waypoints, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
+                                    grip=params.plan_grip * params.friction, max_steering=params.max_steering)
+    else:
+        follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
+                               max_steering=params.max_steering)
+    planner = ModificationPlanner(follower, params, config, speed_rule=speed_rule or preset.speed_rule,
+                                  v_max_planner=preset.v_max_planner, f_s=preset.f_s)
+    time_limit = time_limit if time_limit is not None else preset.time_limit
     if time_limit is None:
         time_limit = 3.0 * course.mincurve.lap_time + 5.0
     if not time_limit > 0:
         raise ValueError(f"time_limit must be positive, got {time_limit!r}")
     random = np.random.RandomState(seed) if seed is not None else None
-    task = RacingTask(course, reward_fn, reference, planner, obstacles, time_limit, random=random, start=start)
+    task = RacingTask(course, reward_fn, reference, planner, obstacles, time_limit, random=random,
+                      start=preset.start if start is None else start, preset=preset, waypoints=waypoints)
     return control.Environment(RacingPhysics(sim), task, n_sub_steps=config.planner_every)

@@ -84,7 +84,7 @@ class PolicyAgent:
         """Pure pursuit's references with the actor's steering correction."""
         follower_refs = self.planner.follow(state)
         action = self.policy(self.planner.observe(state, follower_refs))
-        return self.planner.references(follower_refs, action)
+        return self.planner.references(follower_refs, action, state)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,8 +13,9 @@ from f1tenth_mj.vehicle import VehicleParams
 POLICY_KEYS = ("speed", "steering", "pp_speed", "pp_steering", "ranges")
 """The paper's state vector, in the order the network reads it."""
 
-SPEED_RULES = ("raceline", "steering")
-"""How the planner sets the speed reference: the path follower's (racing-line) speed, or from the modified steering."""
+SPEED_RULES = ("raceline", "steering", "lateral_accel")
+"""How the planner sets the speed reference: the path follower's (racing-line) speed, from the modified steering,
+or the path follower's speed capped in turns sharper than its own."""
 
 GRAVITY = 9.81
 
@@ -25,13 +26,16 @@ class ModificationPlanner:
     - "raceline": v_ref = v_pp, the path follower's speed (the paper's text).
     - "steering": v_ref = min(v_max_planner, f_s sqrt(mu g L / tan|delta_ref|)) with mu the share of the
       friction the plan uses (plan_grip x friction) and L the wheelbase (the paper's code): steering costs speed.
+    - "lateral_accel": when |delta_ref| > |delta_pp|, v_ref = min(turn_grip mu g / theta_dot, v_max) with
+      theta_dot = |v / L tan(max(|delta_pp|, |delta|, |delta_ref|))| at the car's speed v and steering delta,
+      else v_pp (the authors' published code, which trained their agents: 2.57 m/s^2 with their numbers).
     """
 
     def __init__(self, path_follower, params: VehicleParams, config: SimConfig, speed_rule: str = "raceline",
-                 v_max_planner: float = 6.0, f_s: float = 0.9):
+                 v_max_planner: float = 6.0, f_s: float = 0.9, turn_grip: float = 0.5):
         if speed_rule not in SPEED_RULES:
             raise ValueError(f"unknown speed_rule {speed_rule!r}; choose one of {', '.join(SPEED_RULES)}")
-        for name, value in (("v_max_planner", v_max_planner), ("f_s", f_s)):
+        for name, value in (("v_max_planner", v_max_planner), ("f_s", f_s), ("turn_grip", turn_grip)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
         self.path_follower = path_follower
@@ -40,6 +44,7 @@ class ModificationPlanner:
         self.speed_rule = speed_rule
         self.v_max_planner = v_max_planner
         self.f_s = f_s
+        self.turn_grip = turn_grip
 
     def follow(self, state: SimState) -> tuple[float, float]:
         """The path follower's (speed, steering) references for this state."""
@@ -59,15 +64,25 @@ class ModificationPlanner:
         # A diverged state must still give finite inputs; the episode is flagged and dropped by the task.
         return OrderedDict((k, np.nan_to_num(np.asarray(v, np.float32), nan=0.0, posinf=1.0, neginf=-1.0)) for k, v in values.items())
 
-    def references(self, follower_refs: tuple[float, float], action) -> tuple[float, float]:
-        """The modified (speed, steering) references for a network action in [-1, 1]."""
+    def references(self, follower_refs: tuple[float, float], action, state: SimState | None = None) -> tuple[float, float]:
+        """The modified (speed, steering) references for a network action in [-1, 1] (the "lateral_accel" rule
+        reads the car's speed and steering from state)."""
         pp_speed, pp_steering = follower_refs
         delta_max = self.params.max_steering
         correction = float(np.asarray(action, dtype=np.float64).reshape(-1)[0]) * delta_max
         steering = float(np.clip(pp_steering + correction, -delta_max, delta_max))
         if self.speed_rule == "raceline":
             return pp_speed, steering
-        return self.steering_speed(steering), steering
+        if self.speed_rule == "steering":
+            return self.steering_speed(steering), steering
+        if state is None:
+            raise ValueError('the "lateral_accel" speed rule needs the car\'s state')
+        if not abs(steering) > abs(pp_steering):
+            return pp_speed, steering
+        turn = max(abs(pp_steering), abs(state.steering), abs(steering))
+        yaw_rate = max(abs(state.speed / self.params.wheelbase * math.tan(turn)), 0.01)
+        mu = self.params.plan_grip * self.params.friction
+        return min(self.turn_grip * mu * GRAVITY / yaw_rate, self.params.max_speed), steering
 
     def steering_speed(self, steering: float) -> float:
         """The speed of the "steering" rule: the planner's cap, or f_s of the friction-limited speed of the turn."""

@@ -10,6 +10,13 @@ import numpy as np
 from f1tenth_mj.vehicle import VehicleParams
 
 
+COLLISIONS = ("footprint", "point")
+"""Crash tests of SimConfig.collision."""
+
+RANGE_FINDERS = ("rays", "march")
+"""Range finders of SimConfig.range_finder."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Rates and sensors shared by both simulators."""
@@ -30,6 +37,16 @@ class SimConfig:
     """Inclusive range of obstacles per episode when obstacles are on."""
     obstacle_size: float = 0.6
     """Side of the square obstacles (m)."""
+    collision: str = "footprint"
+    """Crash test: "footprint" (the car's body box meets a wall or an obstacle) or "point" (the paper code's: the
+    centre of gravity within point_clearance of an occupied map cell, off the map, or inside an obstacle)."""
+    point_clearance: float = 0.1
+    """Distance (m) to an occupied cell within which the "point" crash test counts a crash."""
+    range_finder: str = "rays"
+    """"rays" (exact ray casts against the wall boxes and obstacles) or "march" (the paper code's: march_steps
+    samples per beam on the map grid, the reading max_range j / march_steps at the first blocked sample j)."""
+    march_steps: int = 20
+    """Samples per beam of the "march" range finder."""
 
     def __post_init__(self):
         steps = self.control_dt / self.physics_dt
@@ -41,6 +58,12 @@ class SimConfig:
             raise ValueError(f"num_beams must be in [1, 4096], got {self.num_beams}")
         if not 0 < self.fov <= 2 * np.pi:
             raise ValueError(f"fov must be in (0, 2 pi], got {self.fov}")
+        if self.collision not in COLLISIONS:
+            raise ValueError(f"unknown collision {self.collision!r}; choose one of {', '.join(COLLISIONS)}")
+        if self.range_finder not in RANGE_FINDERS:
+            raise ValueError(f"unknown range_finder {self.range_finder!r}; choose one of {', '.join(RANGE_FINDERS)}")
+        if self.march_steps < 1:
+            raise ValueError(f"march_steps must be >= 1, got {self.march_steps}")
 
     @property
     def beam_angles(self) -> np.ndarray:

@@ -23,6 +23,7 @@ import numpy as np
 from f1tenth_mj import scene
 from f1tenth_mj.line import Projection
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import arc_step, lap_completed
 from f1tenth_mj.sim.rays import RayCaster
 from f1tenth_mj.vehicle import VehicleParams
@@ -113,6 +114,8 @@ class BatchedKinematic:
         self.rays = RayCaster(self.model, self.config)
         self._half = (self.params.length / 2, self.params.width / 2)
         self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
+        self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
+        self._point = self.config.collision == "point"
         n = self.n_cars
         self._x = np.zeros((n, 5))
         self._time = np.zeros(n)
@@ -143,6 +146,8 @@ class BatchedKinematic:
             scene.set_obstacles(self.model, self.data, np.zeros((0, 3)) if obstacles is None else obstacles)
             mujoco.mj_kinematics(self.model, self.data)
             self.rays.boxes.refresh(self.data)
+            if self.grid is not None:
+                self.grid.set_obstacles(np.zeros((0, 3)) if obstacles is None else obstacles)
         self._x[cars] = 0.0
         self._x[cars, :3] = poses
         self._time[cars] = 0.0
@@ -202,7 +207,8 @@ class BatchedKinematic:
                 self._failed[0] = True
                 break
             x, y, yaw = state[:3]
-            if not self.rays.boxes.clear(self._footprint, x, y, reach) and self._overlapping(np.array([[x, y, yaw]]))[0]:
+            if (self._point or not self.rays.boxes.clear(self._footprint, x, y, reach)) and \
+                    self._overlapping(np.array([[x, y, yaw]]))[0]:
                 self._crashed[0] = True
                 break
         self._x[0], self._time[0] = state, time
@@ -213,8 +219,17 @@ class BatchedKinematic:
         return self._state
 
     def _overlapping(self, poses: np.ndarray) -> np.ndarray:
-        """Whether car footprints at poses (M, 3) overlap a wall or an obstacle."""
+        """Whether car footprints at poses (M, 3) overlap a wall or an obstacle (or the points crash, "point")."""
+        if self._point:
+            return self.grid.blocked(poses[:, :2])
         return self.rays.boxes.overlaps(self._footprint, poses, self._half)
+
+    def _scan(self, poses: np.ndarray) -> np.ndarray:
+        """Ranges (n_cars, num_beams) from poses: ray casts, or the grid's ray march ("march")."""
+        config = self.config
+        if config.range_finder == "march":
+            return self.grid.march(poses, config.beam_angles, config.max_range, config.march_steps)
+        return self.rays.scan_batch(self.data, poses)
 
     def _project(self, states: np.ndarray):
         """Projections (arrays) onto the center line of the cars' positions; a failed car's reads as the origin's."""
@@ -255,7 +270,7 @@ class BatchedKinematic:
             yaw_rate=u * np.tan(delta) / wheelbase,
             steering=x[:, 4].copy(),
             slip_angle=slip,
-            ranges=self.rays.scan_batch(self.data, safe[:, :3]),
+            ranges=self._scan(safe[:, :3]),
             s=projection.s,
             lateral_offset=projection.offset,
             heading_error=(safe[:, 2] - projection.heading + np.pi) % (2 * np.pi) - np.pi,

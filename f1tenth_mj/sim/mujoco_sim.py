@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from f1tenth_mj import scene as scene_lib
 from f1tenth_mj.sim import car_model
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import LapCounter
 from f1tenth_mj.sim.rays import WALL_GROUP, Boxes, RayCaster
 from f1tenth_mj.vehicle import VehicleParams
@@ -153,6 +154,8 @@ class MujocoCar:
         self._gain, self._bias, self._force = m.actuator_gainprm, m.actuator_biasprm, m.actuator_forcerange
         self._contacts = m.sensor_adr[m.sensor(f"{PREFIX}chassis_contacts").id]
 
+        self.crash_test = self._touching
+        """What counts as a crash after a control step: the chassis touching a wall or an obstacle (replaceable)."""
         self._speed = 0.0  # speed setpoint of the drive (m/s)
         self._steering = 0.0  # commanded bicycle angle (rad)
         self.crashed = False
@@ -193,7 +196,7 @@ class MujocoCar:
     def forward(self) -> None:
         """Recompute the derived quantities (positions, contacts) of the current state, and check it."""
         mujoco.mj_forward(self.model, self.data)
-        self.crashed = self._touching()
+        self.crashed = self.crash_test()
         self.failed = self._diverged()
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> int:
@@ -232,7 +235,7 @@ class MujocoCar:
             if d.time < time:
                 self.failed = True
                 return i + 1
-            if self._touching():
+            if self.crash_test():
                 self.crashed = True
                 break
         self.failed = self._diverged()
@@ -317,6 +320,10 @@ class MujocoSim(Simulator):
                 spec.delete(geom)
         self.car = MujocoCar(spec, self.params, self.config, pose=track.start_pose, walls=nearby)
         self.laps = LapCounter(track.centerline)
+        self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
+        if self.config.collision == "point":
+            # The chassis still meets the walls in the physics; only the point's test ends the episode.
+            self.car.crash_test = lambda: bool(self.grid.blocked(self.car.pose[:2]))
         self._state: SimState | None = None
         self.reset()
 
@@ -340,6 +347,8 @@ class MujocoSim(Simulator):
         self.car.reset(pose)
         scene_lib.set_obstacles(self.model, self.data, obstacles)
         scene_lib.set_obstacles(self.scene_model, self.scene_data, obstacles)
+        if self.grid is not None:
+            self.grid.set_obstacles(obstacles)
         mujoco.mj_kinematics(self.scene_model, self.scene_data)
         self.car.forward()
         self.laps.reset(self._project(self.car.pose).s, time=0.0)
@@ -361,6 +370,13 @@ class MujocoSim(Simulator):
     def _project(self, pose):
         return self.track.centerline.project(pose[:2])
 
+    def _scan(self, pose) -> np.ndarray:
+        """Ranges (num_beams,) from pose: ray casts, or the grid's ray march ("march")."""
+        config = self.config
+        if config.range_finder == "march":
+            return self.grid.march(pose, config.beam_angles, config.max_range, config.march_steps)[0]
+        return self.rays.scan(self.scene_data, pose)
+
     def _observe(self) -> SimState:
         """The SimState of the current MuJoCo state."""
         car = self.car
@@ -376,7 +392,7 @@ class MujocoSim(Simulator):
             yaw_rate=yaw_rate,
             steering=car.steering,
             slip_angle=slip,
-            ranges=self.rays.scan(self.scene_data, pose),
+            ranges=self._scan(pose),
             s=float(projection.s),
             lateral_offset=float(projection.offset),
             heading_error=float((pose[2] - projection.heading + np.pi) % (2 * np.pi) - np.pi),

@@ -112,3 +112,38 @@ def _passable(track, squares: np.ndarray, s: float, half: float, min_gap: float,
 def _wrapped(ds, length: float):
     """Arc-length differences wrapped to [-length / 2, length / 2)."""
     return (np.asarray(ds) + length / 2) % length - length / 2
+
+
+def sample_waypoint_obstacles(
+    waypoints: np.ndarray,
+    rng: np.random.Generator,
+    size: float = 0.55,
+    draws: int = 8,
+    skip: int = 5,
+    spacing: int = 4,
+    first: int = 0,
+    grid=None,
+) -> np.ndarray:
+    """The paper code's obstacles: axis-aligned squares (K, 3) (x, y, yaw = 0 of their centres) on a path.
+
+    `draws` waypoint indices are drawn uniformly from [skip, N - skip) of the N waypoints (N, 2), counted from
+    waypoint `first` (the one at the start), and sorted; an index within `spacing` of the one before it in that
+    order is dropped (1 to 6 of 8 remain on the authors' 38-waypoint Porto path, 2.7 on average). Each square's
+    lower-left corner is at its waypoint, snapped to the corner of the grid cell (a MapSpec) that holds it when
+    a grid is given: the obstacles sit on the path itself, and may block it.
+    """
+    waypoints = np.asarray(waypoints, dtype=np.float64)
+    n = len(waypoints)
+    if waypoints.ndim != 2 or waypoints.shape[1] != 2 or n <= 2 * skip:
+        raise ValueError(f"waypoints must be (N, 2) with N > 2 skip = {2 * skip}, got shape {waypoints.shape}")
+    for name, value in (("size", size), ("draws", draws), ("spacing", spacing)):
+        if not value > 0:
+            raise ValueError(f"{name} must be positive, got {value!r}")
+    indices = np.sort(rng.integers(skip, n - skip, draws))
+    kept = indices[np.diff(indices, prepend=indices[0] - spacing - 1) > spacing]
+    corners = waypoints[(kept + first) % n]
+    if grid is not None:
+        rows, cols = grid.world_to_pixel(corners)
+        # The corner of the cell, not its centre: back from pixel_to_world's centres by half a cell.
+        corners = grid.pixel_to_world(rows, cols) - grid.resolution / 2
+    return np.column_stack([corners + size / 2, np.zeros(len(corners))])

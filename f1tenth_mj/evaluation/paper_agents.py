@@ -1,0 +1,173 @@
+"""The paper's six published agents in our tasks: the fidelity benchmark of the presets.
+
+The authors published the actors of their six modification-planner agents (../shared/paper_agents/). An actor
+reads the authors' 14 inputs [v / 7, delta / 0.4, v_ref / 7, delta_ref / 0.4, 10 ranges / 4 m] with a positive
+steering angle turning right and beam 0 on the car's left; our tasks give the same quantities with a positive
+angle turning left and beam 0 on the car's right. `PaperAgent` mirrors one into the other and back. The authors'
+map of Porto is ours shifted (their origin differs); `authors_reference` carries their reference path and start
+pose into our frame, so that their follower sees the path it was trained on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from f1tenth_mj.planners.waypoint_follower import Waypoints
+
+AGENTS = {
+    "ModEmp": "no_racing",
+    "ModCenterDis": "distance_centerline",
+    "ModRefDis": "distance_mincurve",
+    "ModCenterCth": "cth_centerline",
+    "ModRefCth": "cth_mincurve",
+    "ModSteer": "min_steering",
+}
+"""The published agents by file prefix, with the task of the reward signal the paper names for each."""
+
+WEIGHTS = "{name}_porto_final_actor_state_dict.pt"
+AUTHORS_MAP = "porto_authors_final.yaml"
+AUTHORS_PATH = "porto_authors_final_opti.csv"
+
+
+class PaperActor:
+    """The authors' actor network (14 -> 200 -> 200 -> 1, ReLU, tanh) on numpy arrays."""
+
+    def __init__(self, state: dict[str, np.ndarray]):
+        try:
+            self.layers = [(state[f"l{i}.weight"], state[f"l{i}.bias"]) for i in (1, 2, 3)]
+        except KeyError as missing:
+            raise ValueError(f"not an actor of the paper: no tensor {missing} (keys {sorted(state)})") from None
+
+    @classmethod
+    def load(cls, path: Path) -> "PaperActor":
+        """The actor of a state_dict file."""
+        from f1tenth_mj.rl.paper_weights import load_state_arrays  # noqa: PLC0415  (torch only to read the file)
+
+        return cls(load_state_arrays(path))
+
+    def __call__(self, inputs: np.ndarray) -> float:
+        """The action in [-1, 1] for the authors' 14 inputs."""
+        x = np.asarray(inputs, np.float64)
+        for i, (weight, bias) in enumerate(self.layers):
+            x = weight @ x + bias
+            x = np.maximum(x, 0.0) if i < 2 else np.tanh(x)
+        return float(x[0])
+
+
+def authors_inputs(observation) -> np.ndarray:
+    """Our task observation as the authors' 14 inputs: steering angles negated, beams in reverse order."""
+    return np.concatenate([
+        observation["speed"], -observation["steering"], observation["pp_speed"], -observation["pp_steering"],
+        observation["ranges"][::-1],
+    ]).astype(np.float64)
+
+
+class PaperAgent:
+    """A published actor driving our task: our observation in, our steering correction out (mirrored)."""
+
+    def __init__(self, name: str, actor: PaperActor):
+        self.name = name
+        self.actor = actor
+
+    def __call__(self, observation) -> np.ndarray:
+        """The task action for a task observation."""
+        return np.array([-self.actor(authors_inputs(observation))], np.float32)
+
+
+def load_agent(name: str, agents_dir: Path) -> PaperAgent:
+    """The published agent `name` (a key of AGENTS) from its folder."""
+    if name not in AGENTS:
+        raise ValueError(f"unknown paper agent {name!r}; choose from {', '.join(AGENTS)}")
+    path = Path(agents_dir) / WEIGHTS.format(name=name)
+    if not path.is_file():
+        raise ValueError(f"no weights for {name} at {path}")
+    return PaperAgent(name, PaperActor.load(path))
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """A reference path with its start pose, in our map's frame."""
+
+    waypoints: Waypoints
+    start: tuple[float, float, float]
+
+
+def authors_reference(agents_dir: Path, map_yaml: Path) -> Reference:
+    """The authors' Porto reference path (open, as theirs) and start ((0, 0) heading +x) moved into map_yaml's frame.
+
+    Both maps place the same image; the shift between frames is the difference of their origins.
+    """
+    agents_dir = Path(agents_dir)
+    ours = yaml.safe_load(Path(map_yaml).read_text())["origin"]
+    theirs = yaml.safe_load((agents_dir / AUTHORS_MAP).read_text())["origin"]
+    shift = np.array(ours[:2], np.float64) - np.array(theirs[:2], np.float64)
+    path = np.loadtxt(agents_dir / AUTHORS_PATH, delimiter=",", ndmin=2)
+    if path.shape[1] != 6:
+        raise ValueError(f"{agents_dir / AUTHORS_PATH}: expected 6 columns (s, x, y, theta, kappa, v), got {path.shape[1]}")
+    waypoints = Waypoints(path[:, 1:3] + shift, path[:, 5], closed=False)
+    return Reference(waypoints, (float(shift[0]), float(shift[1]), 0.0))
+
+
+def authors_results(agents_dir: Path) -> dict[str, dict[str, float]]:
+    """The authors' own simulator's results per agent, read from the table of the agents' README:
+    completion (%) and lap time (s) with and without obstacles."""
+    text = (Path(agents_dir) / "README.md").read_text()
+    cell = r"\s*([\d.]+)%\s*/\s*([\d.]+)\s*s\s*"
+    results = {}
+    for match in re.finditer(rf"^\|\s*(pure pursuit alone|\w+)\s*\|{cell}\|{cell}\|", text, flags=re.M):
+        name, *numbers = match.groups()
+        completion, lap_time, completion_free, lap_time_free = (float(v) for v in numbers)
+        results[name] = dict(completion=completion, lap_time=lap_time,
+                             completion_free=completion_free, lap_time_free=lap_time_free)
+    return results
+
+
+@dataclasses.dataclass(frozen=True)
+class Lap:
+    """One evaluated lap attempt."""
+
+    outcome: str
+    """"completed", "crashed", "timeout" or "physics_failure"."""
+    lap_time: float
+    """Lap time (s), NaN unless completed."""
+    obstacles: int
+    """Obstacles on the track."""
+
+
+def run_laps(env, agent, laps: int) -> list[Lap]:
+    """`laps` episodes of the task environment driven by agent, each accounted for."""
+    results = []
+    for _ in range(laps):
+        timestep = env.reset()
+        while not timestep.last():
+            timestep = env.step(agent(timestep.observation))
+        observation = timestep.observation
+        if observation["physics_failure"][0]:
+            outcome = "physics_failure"
+        elif observation["lap_complete"][0]:
+            outcome = "completed"
+        elif observation["crashed"][0]:
+            outcome = "crashed"
+        else:
+            outcome = "timeout"
+        lap_time = float(observation["lap_time"][0]) if outcome == "completed" else float("nan")
+        results.append(Lap(outcome, lap_time, len(env.task.obstacle_positions)))
+    return results
+
+
+def summary(laps: list[Lap]) -> dict:
+    """Completion (%), mean lap time (s) of the completed laps, counts of each outcome and mean obstacles."""
+    times = [lap.lap_time for lap in laps if lap.outcome == "completed"]
+    outcomes = {kind: sum(lap.outcome == kind for lap in laps) for kind in ("completed", "crashed", "timeout", "physics_failure")}
+    return dict(
+        laps=len(laps),
+        completion=100.0 * len(times) / len(laps) if laps else float("nan"),
+        lap_time=float(np.mean(times)) if times else float("nan"),
+        outcomes=outcomes,
+        mean_obstacles=float(np.mean([lap.obstacles for lap in laps])) if laps else float("nan"),
+    )

@@ -1,0 +1,117 @@
+"""Named environment presets: one declaration of the settings a task runs under, chosen per task.
+
+- `testbed`: the project's environment: the full car footprint, 3-4 always-passable 0.6 m squares anywhere
+  across the track, pure pursuit on the racing line at its planned speed, MuJoCo-grade crash tests.
+- `paper_text`: what the paper's text says (10 beams over 180 degrees to 4 m, 3-4 squares of 0.6 m "randomly
+  spawned along the track", pure pursuit with a fixed look-ahead, v_ref = v_pf): our car and physics elsewhere;
+  the text promises no passable gap, so none is kept.
+- `paper_code`: the environment the authors' published agents were trained in (../shared/paper_agents/README.md):
+  their waypoint follower, speed rule, car (a point within 0.1 m of a wall crashes; wheelbase 0.328 m,
+  8 m/s^2), obstacle rule (1-6 axis-aligned 0.55 m squares on the racing line), ray-march range finder with
+  its noise, start, lap rule (within 0.6 m of the start after 5 s) and 50 s timeout.
+
+Each preset selects options of the existing pieces (SimConfig, VehicleParams, the obstacle samplers, the path
+followers and the planner's speed rules); `envs.make_environment(preset=...)` builds a task from one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from f1tenth_mj.sim.base import SimConfig
+from f1tenth_mj.vehicle import VehicleParams
+
+FOLLOWERS = ("pure_pursuit", "waypoints")
+"""Path followers: pure pursuit on the racing line, or the authors' follower on its waypoints."""
+
+OBSTACLE_RULES = ("passable", "waypoints")
+"""Obstacle samplers: squares anywhere inside the track (sim.obstacles.sample_obstacles), or the authors'
+squares at random waypoints of the reference path (sim.obstacles.sample_waypoint_obstacles)."""
+
+LAP_RULES = ("progress", "near_start")
+"""When a lap counts: after one track length of progress along the center line, or (the authors') when the car
+comes within lap_radius of its start after lap_min_time."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """The settings of a task's environment besides its reward signal, track and simulator."""
+
+    name: str
+    """The registry name."""
+    vehicle: VehicleParams = VehicleParams()
+    """The car both simulators and the planner read."""
+    sim: SimConfig = SimConfig()
+    """Rates, sensor, crash test and obstacle count and size."""
+    follower: str = "pure_pursuit"
+    """One of FOLLOWERS."""
+    lookahead: float = 1.0
+    """Look-ahead of the follower (m)."""
+    speed_scale: float = 1.0
+    """Share of the path's planned speed the follower asks for."""
+    waypoint_spacing: float = 0.75
+    """Spacing (m) of the waypoints the racing line is resampled to for the "waypoints" follower and obstacle rule
+    (the authors' Porto path: 38 waypoints over 27.8 m)."""
+    speed_rule: str = "raceline"
+    """The modification planner's speed rule (planners.modification.SPEED_RULES)."""
+    v_max_planner: float = 6.0
+    """Speed cap (m/s) of the "steering" speed rule."""
+    f_s: float = 0.9
+    """Share of the friction-limited speed of the "steering" speed rule."""
+    obstacle_rule: str = "passable"
+    """One of OBSTACLE_RULES."""
+    obstacle_min_gap: float = VehicleParams().width + 0.4
+    """Free lateral gap (m) the "passable" rule keeps beside the squares."""
+    range_noise: float = 0.0
+    """Standard deviation (m) of Gaussian noise on the range readings the agent observes."""
+    start: str = "line"
+    """Where episodes start (envs.STARTS)."""
+    lap_rule: str = "progress"
+    """One of LAP_RULES."""
+    lap_radius: float = 0.6
+    """Distance (m) to the start within which the "near_start" rule counts a lap."""
+    lap_min_time: float = 5.0
+    """Time (s) after the start that must pass before the "near_start" rule counts a lap."""
+    time_limit: float | None = None
+    """Episode time limit (s); None: three planned lap times plus 5 s."""
+
+    def __post_init__(self):
+        for field, allowed in (("follower", FOLLOWERS), ("obstacle_rule", OBSTACLE_RULES), ("lap_rule", LAP_RULES)):
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"unknown {field} {getattr(self, field)!r}; choose one of {', '.join(allowed)}")
+
+    def to_dict(self) -> dict:
+        """The settings as plain JSON values, to record beside every run and result."""
+        return dataclasses.asdict(self)
+
+
+PRESETS = {
+    preset.name: preset
+    for preset in (
+        Preset("testbed"),
+        Preset("paper_text", obstacle_min_gap=0.01),
+        Preset(
+            "paper_code",
+            vehicle=VehicleParams(lr=0.328 - VehicleParams().lf, max_accel=8.0, max_decel=8.0, plan_grip=0.523),
+            sim=SimConfig(num_obstacles=(1, 6), obstacle_size=0.55, collision="point", range_finder="march"),
+            follower="waypoints",
+            lookahead=1.5,
+            speed_scale=0.9,
+            speed_rule="lateral_accel",
+            obstacle_rule="waypoints",
+            range_noise=0.04,
+            lap_rule="near_start",
+            time_limit=50.0,
+        ),
+    )
+}
+"""The registered presets by name."""
+
+DEFAULT_PRESET = "testbed"
+
+
+def get_preset(name: str) -> Preset:
+    """The registered preset called name."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
