@@ -171,6 +171,7 @@ class RacingTask(base.Task):
         self.preset = preset
         self.waypoints = waypoints
         self.obstacle_positions = np.zeros((0, 3))
+        self._noise = None
         self._follower_refs = (0.0, 0.0)
         self._steering_ref = 0.0
         self._s_before = 0.0
@@ -198,6 +199,9 @@ class RacingTask(base.Task):
             count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
             self.obstacle_positions = sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s,
                                                        min_gap=self.preset.obstacle_min_gap)
+        if self.preset.range_noise > 0:
+            # Its own generator, so that an episode's length does not shift the next episodes' draws.
+            self._noise = np.random.default_rng(self.random.randint(0, 2**31 - 1))
         state = physics.sim.reset(pose=self.start_pose, obstacles=self.obstacle_positions)
         self._follower_refs = self.planner.follow(state)
         self._steering_ref = 0.0
@@ -225,9 +229,9 @@ class RacingTask(base.Task):
     def get_observation(self, physics: RacingPhysics) -> OrderedDict:
         state = physics.state
         observation = self.planner.observe(state, self._follower_refs)
-        noise = self.preset.range_noise / physics.sim.config.max_range
-        if noise > 0:
-            observation["ranges"] += self.random.normal(0.0, noise, observation["ranges"].shape).astype(np.float32)
+        if self._noise is not None:
+            scale = self.preset.range_noise / physics.sim.config.max_range
+            observation["ranges"] += self._noise.normal(0.0, scale, observation["ranges"].shape).astype(np.float32)
         lap_complete = self._lap_complete(state)
         status = dict(
             crashed=state.crashed,

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+import tasks
 from f1tenth_mj.planners.waypoint_follower import Waypoints
 
 AGENTS = {
@@ -171,3 +172,90 @@ def summary(laps: list[Lap]) -> dict:
         outcomes=outcomes,
         mean_obstacles=float(np.mean([lap.obstacles for lap in laps])) if laps else float("nan"),
     )
+
+
+REFERENCES = ("authors", "preset")
+"""Reference path and start of an evaluation: the authors' (moved into our frame), or the preset's own."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """Where the published agents are evaluated."""
+
+    preset: str = "paper_code"
+    """A registered preset (presets.PRESETS)."""
+    simulator: str = "kinematic"
+    """One of sim.SIMULATORS."""
+    track: str = "../shared/maps/porto/porto.yaml"
+    """Map YAML (the agents were trained on Porto)."""
+    agents_dir: str = "../shared/paper_agents"
+    """Folder of the published agents, their README and the authors' Porto files."""
+    reference: str = "authors"
+    """One of REFERENCES."""
+    seed: int = 0
+    """Seed of the tasks: obstacle layouts, range noise."""
+
+    def __post_init__(self):
+        if self.reference not in REFERENCES:
+            raise ValueError(f"unknown reference {self.reference!r}; choose one of {', '.join(REFERENCES)}")
+
+
+def make_env(setup: Setup, agent: str, obstacles: bool):
+    """The task of an agent's reward signal under the setup."""
+    options = {}
+    if setup.reference == "authors":
+        reference = authors_reference(Path(setup.agents_dir), Path(setup.track))
+        options = dict(waypoints=reference.waypoints, start=reference.start)
+    return tasks.load(AGENTS[agent], track=setup.track, simulator=setup.simulator, obstacles=obstacles,
+                      seed=setup.seed, preset=setup.preset, **options)
+
+
+def evaluate(setup: Setup, agents, laps: int, free_laps: int, on_laps=None) -> list[dict]:
+    """One row per agent: its summary over `laps` laps with obstacles and `free_laps` without;
+    on_laps(agent, obstacles, laps) sees each finished set of laps."""
+    rows = []
+    for name in agents:
+        agent = load_agent(name, Path(setup.agents_dir))
+        row = dict(agent=name, preset=setup.preset, simulator=setup.simulator, reference=setup.reference,
+                   seed=setup.seed)
+        for key, obstacles, count in (("obstacles", True, laps), ("free", False, free_laps)):
+            if count <= 0:
+                continue
+            results = run_laps(make_env(setup, name, obstacles), agent, count)
+            if on_laps is not None:
+                on_laps(name, obstacles, results)
+            row[key] = summary(results)
+        rows.append(row)
+    return rows
+
+
+def table(rows: list[dict], authors: dict[str, dict[str, float]]) -> str:
+    """A Markdown table of the rows beside the authors' simulator's results (completion %, lap time s)."""
+
+    def cell(result: dict | None) -> str:
+        if result is None:
+            return "-"
+        return f"{result['completion']:.1f}% / {result['lap_time']:.2f} s ({result['laps']} laps)"
+
+    lines = ["| agent | preset | simulator | with obstacles | authors' simulator | without obstacles | authors' simulator |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        ref = authors.get(row["agent"], {})
+        theirs = f"{ref['completion']:.1f}% / {ref['lap_time']:.2f} s" if ref else "-"
+        theirs_free = f"{ref['completion_free']:.0f}% / {ref['lap_time_free']:.2f} s" if ref else "-"
+        lines.append(f"| {row['agent']} | {row['preset']} | {row['simulator']} | {cell(row.get('obstacles'))} | "
+                     f"{theirs} | {cell(row.get('free'))} | {theirs_free} |")
+    return "\n".join(lines) + "\n"
+
+
+def within_targets(row: dict, authors: dict[str, dict[str, float]], points: float = 3.0, share: float = 0.03) -> bool:
+    """Whether an agent's completion is within `points` and its lap time within `share` of the authors'
+    simulator, with and without obstacles (where measured)."""
+    ref = authors[row["agent"]]
+    checks = []
+    for key, completion, lap_time in (("obstacles", "completion", "lap_time"), ("free", "completion_free", "lap_time_free")):
+        if key in row:
+            ours = row[key]
+            checks.append(abs(ours["completion"] - ref[completion]) <= points)
+            checks.append(abs(ours["lap_time"] - ref[lap_time]) <= share * ref[lap_time])
+    return all(checks)
