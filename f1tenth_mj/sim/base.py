@@ -39,7 +39,8 @@ class SimConfig:
     """Side of the square obstacles (m)."""
     collision: str = "footprint"
     """Crash test: "footprint" (the car's body box meets a wall or an obstacle) or "point" (the paper code's: the
-    centre of gravity within point_clearance of an occupied map cell, off the map, or inside an obstacle)."""
+    centre of gravity within point_clearance of an occupied map cell, off the map, or inside an obstacle; in MuJoCo,
+    whose chassis meets the walls anyway, its touching one is a crash too)."""
     point_clearance: float = 0.1
     """Distance (m) to an occupied cell within which the "point" crash test counts a crash."""
     range_finder: str = "rays"

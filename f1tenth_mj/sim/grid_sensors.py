@@ -37,6 +37,8 @@ class GridSensor:
     def blocked(self, xy) -> np.ndarray:
         """Whether points (..., 2) are off the grid, within the clearance of an occupied cell, or in an obstacle."""
         xy = np.asarray(xy, dtype=np.float64)
+        shape = xy.shape[:-1]
+        xy = xy.reshape(-1, 2)
         rows, cols = self.grid.world_to_pixel(xy)
         height, width = self._near_wall.shape
         inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
@@ -46,7 +48,7 @@ class GridSensor:
             dx, dy = xy[..., 0] - x, xy[..., 1] - y
             c, s = np.cos(yaw), np.sin(yaw)
             blocked |= (np.abs(c * dx + s * dy) < self._half) & (np.abs(-s * dx + c * dy) < self._half)
-        return blocked
+        return blocked.reshape(shape)
 
     def march(self, poses, beam_angles, max_range: float, steps: int) -> np.ndarray:
         """Ranges (M, B) from poses (M, 3): max_range j / steps for the first blocked sample j (0-based) at

@@ -322,8 +322,9 @@ class MujocoSim(Simulator):
         self.laps = LapCounter(track.centerline)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
         if self.config.collision == "point":
-            # The chassis still meets the walls in the physics; only the point's test ends the episode.
-            self.car.crash_test = lambda: bool(self.grid.blocked(self.car.pose[:2]))
+            # The chassis still meets the walls in the physics, and a car pinned to a wall has crashed too.
+            touching = self.car.crash_test
+            self.car.crash_test = lambda: touching() or bool(self.grid.blocked(self.car.pose[:2]))
         self._state: SimState | None = None
         self.reset()
 
