@@ -73,3 +73,12 @@ def test_both_simulators_use_the_point_test_and_the_march_when_asked(simulator):
         SimConfig(collision="ghost")
     with pytest.raises(ValueError, match="unknown range_finder 'sonar'"):
         SimConfig(range_finder="sonar")
+
+
+def test_one_point_at_a_time_agrees_with_the_arrays(walled):
+    sensor = GridSensor(walled, clearance=0.1, obstacle_size=0.5)
+    sensor.set_obstacles([[1.0, 1.0, 0.3], [3.0, 3.0, 0.0]])
+    points = np.random.default_rng(0).uniform(-0.5, 5.5, (3000, 2))
+    many = sensor.blocked(points)
+    assert 0.2 < many.mean() < 0.9
+    np.testing.assert_array_equal(many, [sensor.blocked_point(x, y) for x, y in points])

@@ -9,6 +9,8 @@ select them in both simulators, in place of the car's footprint and the ray cast
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import ndimage
 
@@ -28,16 +30,35 @@ class GridSensor:
         self._near_wall = distance < clearance
         self._half = obstacle_size / 2
         self._obstacles = np.zeros((0, 3))
+        self._squares: list[tuple[float, float, float, float]] = []
+        x0, y0, yaw = grid.origin
+        # One point at a time (the crash test of every control step) in plain Python, where the map is unrotated.
+        self._scalar = (float(x0), float(y0), float(grid.resolution), self._near_wall.tolist()) if yaw == 0 else None
 
     def set_obstacles(self, obstacles) -> None:
         """Square obstacles (K, 3): x, y, yaw of their centres, with the side given at construction."""
         obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles
+        self._squares = [(x, y, math.cos(yaw), math.sin(yaw)) for x, y, yaw in obstacles.tolist()]
+
+    def blocked_point(self, x: float, y: float) -> bool:
+        """blocked() of one point (x, y)."""
+        if self._scalar is None:
+            return bool(self.blocked(np.array([x, y])))
+        x0, y0, resolution, near = self._scalar
+        col, row = math.floor((x - x0) / resolution), len(near) - 1 - math.floor((y - y0) / resolution)
+        if not (0 <= row < len(near) and 0 <= col < len(near[0])) or near[row][col]:
+            return True
+        half = self._half
+        return any(abs(c * (x - ox) + s * (y - oy)) < half and abs(c * (y - oy) - s * (x - ox)) < half
+                   for ox, oy, c, s in self._squares)
 
     def blocked(self, xy) -> np.ndarray:
         """Whether points (..., 2) are off the grid, within the clearance of an occupied cell, or in an obstacle."""
         xy = np.asarray(xy, dtype=np.float64)
         shape = xy.shape[:-1]
+        if xy.size == 2 and self._scalar is not None:
+            return np.full(shape, self.blocked_point(float(xy.flat[0]), float(xy.flat[1])))
         xy = xy.reshape(-1, 2)
         rows, cols = self.grid.world_to_pixel(xy)
         height, width = self._near_wall.shape
