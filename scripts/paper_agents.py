@@ -1,8 +1,10 @@
 """Runs the paper's six published agents in a preset and simulator: the fidelity benchmark of the presets.
 
     python scripts/paper_agents.py --preset paper_code --simulator kinematic --laps 1000 --free-laps 100
+    python scripts/paper_agents.py --from-rows runs/a/rows.json runs/b/rows.json --readme README.md
 
 Prints a table beside the authors' simulator's results (../shared/paper_agents/README.md), then the rows as JSON.
+--from-rows runs nothing: it tables the rows.json files of earlier runs (--out) together.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--reference", default="authors", choices=paper_agents.REFERENCES,
                         help="the authors' reference path and start (moved into our frame), or the preset's own")
     parser.add_argument("--out", type=Path, default=None, help="directory for episodes.csv (appended lap by lap) and rows.json")
+    parser.add_argument("--from-rows", nargs="+", type=Path, default=None, metavar="ROWS_JSON",
+                        help="table the rows.json files of earlier runs instead of running")
     parser.add_argument("--readme", type=Path, default=None,
                         help="Markdown file whose <!-- paper_agents:begin/end --> block receives the table")
     args = parser.parse_args(argv)
@@ -49,6 +53,9 @@ def parse_args(argv=None) -> argparse.Namespace:
             parser.error(f"--{flag.replace('_', '-')} must be non-negative, got {getattr(args, flag)}")
     if not (args.agents_dir / "README.md").is_file():
         parser.error(f"--agents-dir {args.agents_dir}: no published agents there (no README.md)")
+    for path in args.from_rows or ():
+        if not path.is_file():
+            parser.error(f"--from-rows {path}: no such file")
     if not Path(args.track).is_file():
         parser.error(f"--track {args.track}: no such map YAML")
     return args
@@ -57,6 +64,23 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> list[dict]:
     """Runs every agent in every preset and simulator; prints the table, then the rows as JSON."""
     args = parse_args(argv)
+    if args.from_rows:
+        rows = [row for path in args.from_rows for row in json.loads(path.read_text())]
+    else:
+        rows = run(args)
+    authors = paper_agents.authors_results(args.agents_dir)
+    for row in rows:
+        row["within_targets"] = paper_agents.within_targets(row, authors)
+    text = paper_agents.table(rows, authors)
+    print(text)
+    if args.readme is not None:
+        readme.replace_block(args.readme, "paper_agents", text)
+    print(json.dumps(rows))
+    return rows
+
+
+def run(args) -> list[dict]:
+    """Runs the agents of the command line; appends every finished set of laps to OUT/episodes.csv."""
     episodes = None
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -83,19 +107,11 @@ def main(argv=None) -> list[dict]:
                     start = time.perf_counter()
                     row, = paper_agents.evaluate(setup, [agent], args.laps, args.free_laps, on_laps)
                     rows.append(row | {"wall_s": round(time.perf_counter() - start, 1)})
+                    if args.out is not None:
+                        (args.out / "rows.json").write_text(json.dumps(rows, indent=1))
     finally:
         if episodes is not None:
             episodes.close()
-    authors = paper_agents.authors_results(args.agents_dir)
-    for row in rows:
-        row["within_targets"] = paper_agents.within_targets(row, authors)
-    text = paper_agents.table(rows, authors)
-    print(text)
-    if args.readme is not None:
-        readme.replace_block(args.readme, "paper_agents", text)
-    if args.out is not None:
-        (args.out / "rows.json").write_text(json.dumps(rows, indent=1))
-    print(json.dumps(rows))
     return rows
 
 
