@@ -8,7 +8,8 @@
 - `paper_code`: the environment the authors' published agents were trained in (../shared/paper_agents/README.md):
   their waypoint follower, speed rule, car (a point within 0.1 m of a wall crashes; wheelbase 0.328 m,
   8 m/s^2), obstacle rule (1-6 axis-aligned 0.55 m squares on the racing line), ray-march range finder with
-  its noise, start, lap rule (within 0.6 m of the start after 5 s) and 50 s timeout.
+  its noise, start, lap rule (within 0.6 m of the start after 5 s) and 50 s timeout. Their car is a point on a
+  kinematic bicycle referenced at its rear axle, so this preset is for the kinematic simulator.
 
 Each preset selects options of the existing pieces (SimConfig, VehicleParams, the obstacle samplers, the path
 followers and the planner's speed rules); `envs.make_environment(preset=...)` builds a task from one.
@@ -85,6 +86,8 @@ class Preset:
         return dataclasses.asdict(self)
 
 
+_REAR_AXLE = 1e-3  # centre of gravity to rear axle (m) of the paper code's car: at the axle, as positive as allowed
+
 PRESETS = {
     preset.name: preset
     for preset in (
@@ -92,7 +95,10 @@ PRESETS = {
         Preset("paper_text", obstacle_min_gap=0.01),
         Preset(
             "paper_code",
-            vehicle=VehicleParams(lr=0.328 - VehicleParams().lf, max_accel=8.0, max_decel=8.0, plan_grip=0.523),
+            # Their car is a kinematic bicycle referenced at its rear axle: with the centre of gravity there, the
+            # point our kinematic model reports (and the follower, crash test, range finder and lap rule use) is
+            # theirs, for the same rigid-body motion. (MuJoCo's car would carry no load on its front wheels.)
+            vehicle=VehicleParams(lf=0.328 - _REAR_AXLE, lr=_REAR_AXLE, max_accel=8.0, max_decel=8.0, plan_grip=0.523),
             sim=SimConfig(num_obstacles=(1, 6), obstacle_size=0.55, collision="point", range_finder="march"),
             follower="waypoints",
             lookahead=1.5,

@@ -160,3 +160,9 @@ def test_the_near_start_lap_rule_and_range_noise():
     assert task._lap_complete(later) and task._lap_time(later) == 5.2
     away = dataclasses.replace(later, pose=state.pose + np.array([0.7, 0.0, 0.0]))
     assert not task._lap_complete(away)
+
+
+def test_the_paper_codes_point_car_is_refused_by_mujoco():
+    # Its centre of gravity sits on the rear axle: a MuJoCo car built so could not load its front wheels.
+    with pytest.raises(ValueError, match="centre of gravity between its axles"):
+        tasks.load("cth_mincurve", track=TRACK, simulator="mujoco", preset="paper_code")

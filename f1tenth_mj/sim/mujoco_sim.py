@@ -40,6 +40,9 @@ _SETPOINT_BAND = 2.0
 # Below this planar speed (m/s) the slip angle reads 0: the direction of a car at rest is meaningless.
 _MIN_SLIP_SPEED = 1e-3
 
+# Least share of the wheelbase between the centre of gravity and either axle: nearer, an axle carries no load.
+_MIN_AXLE_SHARE = 0.1
+
 
 def _yaw_quat(yaw: float) -> np.ndarray:
     """Unit quaternion of a rotation by yaw about z."""
@@ -304,6 +307,12 @@ class MujocoSim(Simulator):
 
     def __init__(self, track, params: VehicleParams | None = None, config: SimConfig | None = None):
         super().__init__(track, params, config)
+        p = self.params
+        if min(p.lf, p.lr) < _MIN_AXLE_SHARE * p.wheelbase:
+            raise ValueError(
+                f"the MuJoCo car needs its centre of gravity between its axles (lf={p.lf}, lr={p.lr}): an axle "
+                "under it carries next to no load (the paper_code preset's car is a point for the kinematic simulator)"
+            )
         spec = scene_lib.track_spec(track, num_obstacle_slots=max(self.config.num_obstacles),
                                     obstacle_size=self.config.obstacle_size)
         # The whole scene, walls and obstacles, for the range finder (its data follows the obstacles at reset).
