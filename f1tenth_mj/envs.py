@@ -175,6 +175,7 @@ class RacingTask(base.Task):
         self._follower_refs = (0.0, 0.0)
         self._steering_ref = 0.0
         self._s_before = 0.0
+        self._xy_before = np.zeros(2)
 
     def initialize_episode(self, physics: RacingPhysics):
         config = physics.sim.config
@@ -206,9 +207,11 @@ class RacingTask(base.Task):
         self._follower_refs = self.planner.follow(state)
         self._steering_ref = 0.0
         self._s_before = self._reference_s(state)
+        self._xy_before = np.array(state.pose[:2], dtype=np.float64)
 
     def before_step(self, action, physics: RacingPhysics):
         self._s_before = self._reference_s(physics.state)
+        self._xy_before = np.array(physics.state.pose[:2], dtype=np.float64)
         speed_ref, self._steering_ref = self.planner.references(self._follower_refs, action, physics.state)
         physics.set_control((speed_ref, self._steering_ref))
 
@@ -262,7 +265,11 @@ class RacingTask(base.Task):
 
     def _lap_complete(self, state: SimState) -> bool:
         if self.preset.lap_rule == "near_start":
-            near = np.hypot(state.pose[0] - self.start_pose[0], state.pose[1] - self.start_pose[1])
+            # The authors check at every control step; the chord of this step's travel stands in for its steps.
+            start, end = self._xy_before, np.asarray(state.pose[:2], dtype=np.float64)
+            chord, to_start = end - start, np.asarray(self.start_pose[:2]) - start
+            t = np.clip(to_start @ chord / max(chord @ chord, 1e-12), 0.0, 1.0)
+            near = np.hypot(*(to_start - t * chord))
             return bool(state.time > self.preset.lap_min_time + 1e-9 and near < self.preset.lap_radius)
         return state.laps >= 1
 

@@ -159,7 +159,11 @@ def test_the_near_start_lap_rule_and_range_noise():
     later = dataclasses.replace(state, time=5.2)
     assert task._lap_complete(later) and task._lap_time(later) == 5.2
     away = dataclasses.replace(later, pose=state.pose + np.array([0.7, 0.0, 0.0]))
+    task._xy_before = away.pose[:2] + np.array([0.3, 0.0])  # the step before, from further away
     assert not task._lap_complete(away)
+    # A step that passes the start within the radius between two decisions completes the lap too.
+    task._xy_before = state.pose[:2] - np.array([0.5, 0.3])
+    assert task._lap_complete(dataclasses.replace(later, pose=state.pose + np.array([0.5, -0.3, 0.0])))
 
 
 def test_the_paper_codes_point_car_is_refused_by_mujoco():
