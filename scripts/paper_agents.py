@@ -75,7 +75,7 @@ def main(argv=None) -> list[dict]:
     print(text)
     if args.readme is not None:
         readme.replace_block(args.readme, "paper_agents", text)
-    print(json.dumps(rows))
+    print(json.dumps(rows, allow_nan=False))
     return rows
 
 

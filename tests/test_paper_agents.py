@@ -65,3 +65,21 @@ def test_a_published_agent_laps_porto_in_paper_code_and_only_with_the_right_conv
     for wrong in (lambda o: agent(dict(o, ranges=o["ranges"][::-1].copy())), lambda o: -agent(o)):
         laps = paper_agents.run_laps(paper_agents.make_env(setup, "ModRefCth", True), wrong, 5)
         assert paper_agents.summary(laps)["completion"] == 0.0
+
+
+def test_the_script_prints_a_table_and_strict_json_last_and_refuses_bad_flags(tmp_path, capsys):
+    import json
+    import runpy
+
+    script = runpy.run_path(str(REPO / "scripts" / "paper_agents.py"))
+    flags = ["--agents", "ModRefCth", "--laps", "2", "--free-laps", "0", "--track", str(PORTO),
+             "--agents-dir", str(AGENTS_DIR), "--out", str(tmp_path)]
+    rows = script["main"](flags)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert json.loads(lines[-1]) == rows and rows[0]["obstacles"]["laps"] == 2 and "free" not in rows[0]
+    assert any(line.startswith("| ModRefCth | paper_code | kinematic |") for line in lines)
+    assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 1 + 2  # header and every lap
+    assert script["main"](["--from-rows", str(tmp_path / "rows.json"), "--agents-dir", str(AGENTS_DIR)]) == rows
+    with pytest.raises(SystemExit):
+        script["main"](["--laps", "-1", "--agents-dir", str(AGENTS_DIR)])
+    assert "--laps must be non-negative, got -1" in capsys.readouterr().err

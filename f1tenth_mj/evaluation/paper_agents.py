@@ -162,15 +162,16 @@ def run_laps(env, agent, laps: int) -> list[Lap]:
 
 
 def summary(laps: list[Lap]) -> dict:
-    """Completion (%), mean lap time (s) of the completed laps, counts of each outcome and mean obstacles."""
+    """Completion (%), mean lap time (s) of the completed laps (None without any), counts of each outcome and
+    mean obstacles: plain JSON values."""
     times = [lap.lap_time for lap in laps if lap.outcome == "completed"]
     outcomes = {kind: sum(lap.outcome == kind for lap in laps) for kind in ("completed", "crashed", "timeout", "physics_failure")}
     return dict(
         laps=len(laps),
-        completion=100.0 * len(times) / len(laps) if laps else float("nan"),
-        lap_time=float(np.mean(times)) if times else float("nan"),
+        completion=100.0 * len(times) / len(laps) if laps else None,
+        lap_time=float(np.mean(times)) if times else None,
         outcomes=outcomes,
-        mean_obstacles=float(np.mean([lap.obstacles for lap in laps])) if laps else float("nan"),
+        mean_obstacles=float(np.mean([lap.obstacles for lap in laps])) if laps else None,
     )
 
 
@@ -235,7 +236,9 @@ def table(rows: list[dict], authors: dict[str, dict[str, float]]) -> str:
     def cell(result: dict | None) -> str:
         if result is None:
             return "-"
-        return f"{result['completion']:.1f}% / {result['lap_time']:.2f} s ({result['laps']} laps)"
+        lap_time = result["lap_time"]
+        time = "-" if lap_time is None or not np.isfinite(lap_time) else f"{lap_time:.2f} s"
+        return f"{result['completion']:.1f}% / {time} ({result['laps']} laps)"
 
     lines = ["| agent | preset | simulator | with obstacles | authors' simulator | without obstacles | authors' simulator |",
              "|---|---|---|---|---|---|---|"]
@@ -257,5 +260,5 @@ def within_targets(row: dict, authors: dict[str, dict[str, float]], points: floa
         if key in row:
             ours = row[key]
             checks.append(abs(ours["completion"] - ref[completion]) <= points)
-            checks.append(abs(ours["lap_time"] - ref[lap_time]) <= share * ref[lap_time])
+            checks.append(ours["lap_time"] is not None and abs(ours["lap_time"] - ref[lap_time]) <= share * ref[lap_time])
     return all(checks)
