@@ -297,6 +297,28 @@ class RacingTask(base.Task):
         )
 
 
+def make_planner(
+    course: Course,
+    preset: Preset,
+    params: VehicleParams,
+    config: SimConfig,
+    lookahead: float | None = None,
+    speed_rule: str | None = None,
+    waypoints: Waypoints | None = None,
+) -> ModificationPlanner:
+    """The modification planner of a preset on a course: its path follower and speed rule (None: the preset's)."""
+    lookahead = preset.lookahead if lookahead is None else lookahead
+    if preset.follower == "waypoints":
+        waypoints = waypoints or Waypoints.from_raceline(course.mincurve, preset.waypoint_spacing)
+        follower = WaypointFollower(waypoints, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
+                                    grip=params.plan_grip * params.friction, max_steering=params.max_steering)
+    else:
+        follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
+                               max_steering=params.max_steering)
+    return ModificationPlanner(follower, params, config, speed_rule=speed_rule or preset.speed_rule,
+                               v_max_planner=preset.v_max_planner, f_s=preset.f_s)
+
+
 def make_environment(
     reward_fn: Callable[[rewards.RewardStep], float],
     reference: str,
@@ -331,14 +353,7 @@ def make_environment(
     sim = make_simulator(simulator, course.track, params, config)
     if preset.follower == "waypoints" or preset.obstacle_rule == "waypoints":
         waypoints = waypoints or Waypoints.from_raceline(course.mincurve, preset.waypoint_spacing)
-    if preset.follower == "waypoints":
-        follower = WaypointFollower(waypoints, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
-                                    grip=params.plan_grip * params.friction, max_steering=params.max_steering)
-    else:
-        follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
-                               max_steering=params.max_steering)
-    planner = ModificationPlanner(follower, params, config, speed_rule=speed_rule or preset.speed_rule,
-                                  v_max_planner=preset.v_max_planner, f_s=preset.f_s)
+    planner = make_planner(course, preset, params, config, lookahead, speed_rule, waypoints)
     time_limit = time_limit if time_limit is not None else preset.time_limit
     if time_limit is None:
         time_limit = 3.0 * course.mincurve.lap_time + 5.0

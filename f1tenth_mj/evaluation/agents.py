@@ -12,9 +12,10 @@ import json
 from pathlib import Path
 from typing import Protocol
 
-from f1tenth_mj.envs import Course
+from f1tenth_mj.envs import Course, make_planner
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
+from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
 from f1tenth_mj.sim.base import SimConfig, SimState
 from f1tenth_mj.vehicle import VehicleParams
@@ -135,14 +136,30 @@ class AgentSpec:
             raise ValueError(f"no checkpoint {self.checkpoint!r} in {self.run_dir}: {path} does not exist")
         return path
 
-    def sim_config(self) -> SimConfig:
-        """The simulator settings the agent expects: a policy reads as many beams as it was trained with."""
+    def env(self) -> dict:
+        """The env section of the run's config.json ({} for a baseline)."""
         if self.run_dir is None:
-            return SimConfig()
+            return {}
+        return json.loads((self.run_dir / "config.json").read_text())["env"]
+
+    def preset(self) -> Preset:
+        """The preset the agent trained under (the testbed for a baseline or a run from before presets)."""
+        return get_preset(self.env().get("preset", DEFAULT_PRESET))
+
+    def speed_rule(self) -> str | None:
+        """The speed rule the agent trained with (None: its preset's)."""
+        rule = self.env().get("speed_rule", "preset")
+        return None if rule == "preset" else rule
+
+    def sim_config(self) -> SimConfig:
+        """The simulator settings the agent expects: its preset's, reading as many beams as it was trained with."""
+        config = self.preset().sim
+        if self.run_dir is None:
+            return config
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
 
         meta = checkpoint.load_checkpoint(self.checkpoint_file())["meta"]
-        return SimConfig(num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
+        return dataclasses.replace(config, num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
 
 
 def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: SimConfig) -> Agent:
@@ -156,5 +173,5 @@ def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: S
 
     # A 2 x 200 network on one observation: more threads only add overhead (and workers share the cores).
     torch.set_num_threads(1)
-    planner = ModificationPlanner(_pure_pursuit(course, params), params, config)
+    planner = make_planner(course, spec.preset(), params, config, speed_rule=spec.speed_rule())
     return PolicyAgent(planner, checkpoint.load_policy(spec.checkpoint_file()))

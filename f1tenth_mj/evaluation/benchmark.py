@@ -166,8 +166,8 @@ class Evaluator:
         if setup.simulator not in SIMULATORS:
             raise ValueError(f"unknown simulator {setup.simulator!r}; choose one of {', '.join(SIMULATORS)}")
         self.setup = setup
-        self.params = params or VehicleParams()
         spec = AgentSpec.parse(setup.agent)
+        self.params = params or spec.preset().vehicle
         self.config = spec.sim_config()
         self.course = load_course(setup.track, self.params)
         self.sim = make_simulator(setup.simulator, self.course.track, self.params, self.config)

@@ -34,6 +34,25 @@ class EnvConfig:
     """Spawn random obstacles each episode, as the paper trains."""
     seed: int = 0
     """Seed of torch and of every episode's task randomness."""
+    preset: str = "testbed"
+    """Environment preset (f1tenth_mj.presets): testbed, paper_text or paper_code."""
+    speed_rule: str = "preset"
+    """Speed rule of the modification planner: raceline, steering, lateral_accel, or preset (the preset's)."""
+    start: str = "preset"
+    """Where training episodes start: line, random (anywhere on the center line), or preset (the preset's)."""
+    num_beams: int = 0
+    """Range-finder beams, or 0 for the preset's (the paper: 10)."""
+
+    def task_options(self) -> dict:
+        """The keyword arguments of tasks.load besides the task name: the preset and what overrides it."""
+        options = dict(track=self.track, simulator=self.simulator, obstacles=self.obstacles, seed=self.seed, preset=self.preset)
+        if self.speed_rule != "preset":
+            options["speed_rule"] = self.speed_rule
+        if self.start != "preset":
+            options["start"] = self.start
+        if self.num_beams:
+            options["num_beams"] = self.num_beams
+        return options
 
 
 @dataclasses.dataclass
@@ -140,6 +159,8 @@ class TrainConfig:
         for name, value in positive.items():
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
+        if self.env.num_beams < 0:
+            raise ValueError(f"env.num_beams must be >= 0 (0: the preset's), got {self.env.num_beams}")
         if self.collector.warmup_steps < 0:
             raise ValueError(f"collector.warmup_steps must be >= 0, got {self.collector.warmup_steps}")
         if not 0 < self.optim.gamma <= 1:

@@ -79,13 +79,13 @@ def wrap_environment(dm_env, seed: int, first_episode: int = 0) -> TransformedEn
 
 def make_environment(cfg: EnvConfig, first_episode: int = 0) -> TransformedEnv:
     """The training environment: tasks.load wrapped for TorchRL."""
-    dm_env = tasks.load(cfg.task, track=cfg.track, simulator=cfg.simulator, obstacles=cfg.obstacles, seed=cfg.seed)
+    dm_env = tasks.load(cfg.task, **cfg.task_options())
     return wrap_environment(dm_env, seed=cfg.seed, first_episode=first_episode)
 
 
 def make_population_env(cfgs: Sequence[EnvConfig], first_episodes: Sequence[int]):
     """The members' tasks (tasks.load) as one TorchRL env of batch size (members,)."""
-    envs = [tasks.load(c.task, track=c.track, simulator=c.simulator, obstacles=c.obstacles, seed=c.seed) for c in cfgs]
+    envs = [tasks.load(c.task, **c.task_options()) for c in cfgs]
     return PopulationEnv(envs, [c.seed for c in cfgs], first_episodes)
 
 

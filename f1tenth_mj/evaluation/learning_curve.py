@@ -1,0 +1,104 @@
+"""Learning curves: every checkpoint of training runs evaluated on laps with obstacles (Benchmark 2).
+
+`learning_curves.csv` holds one row per (run, checkpoint step): completion rate and mean lap time over the
+same seeded laps for every checkpoint, so the curves compare step by step. Rows are appended as they finish
+and a rerun skips the (run, step) pairs already there. The figure overlays the reward signals: the mean over
+a task's seeds, with the range over seeds shaded.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from f1tenth_mj.evaluation.benchmark import Setup, evaluate, summarize  # noqa: E402
+from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
+
+FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
+_STEP_FILE = "step_*.pt"
+
+
+def find_runs(folder: Path) -> list[Path]:
+    """The training run folders (those with a config.json and checkpoints) at or below `folder`, sorted."""
+    folder = Path(folder)
+    candidates = [folder] if (folder / "config.json").is_file() else [p.parent for p in folder.rglob("config.json")]
+    runs = sorted(p for p in candidates if any((p / "checkpoints").glob(_STEP_FILE)))
+    if not runs:
+        raise ValueError(f"no training run with checkpoints (config.json + checkpoints/step_N.pt) in {folder}")
+    return runs
+
+
+def checkpoint_steps(run: Path, every: int) -> list[int]:
+    """The run's checkpoint steps on the grid of `every` steps, and its last one."""
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
+
+    steps = checkpoint.checkpoint_steps(run)
+    return [s for s in steps if s % every == 0 or s == steps[-1]]
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evaluate_curves(
+    runs: Sequence[Path], out: Path, track: str | None, laps: int, every: int, seed: int = 0, workers: int = 2
+) -> list[dict[str, str]]:
+    """Evaluate every checkpoint step of `runs` not yet in OUT/learning_curves.csv; returns all rows."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "learning_curves.csv"
+    rows = _read(path)
+    done = {(r["run"], int(r["step"])) for r in rows}
+    if not path.is_file():
+        path.write_text(",".join(FIELDS) + "\n")
+    for run in runs:
+        env = json.loads((run / "config.json").read_text())["env"]
+        for step in checkpoint_steps(run, every):
+            if (str(run), step) in done:
+                continue
+            setup = Setup(f"{run}:{step}", track or env["track"], env["simulator"], obstacles=True, seed=seed)
+            summary = summarize(evaluate(setup, laps, workers=workers))
+            row = {
+                "run": str(run), "task": env["task"], "seed": env["seed"], "simulator": env["simulator"], "step": step,
+                "laps": laps, "completion_rate": summary["completion_rate"], "mean_laptime_s": summary["mean_laptime_s"],
+            }  # fmt: skip
+            with path.open("a", newline="") as f:
+                csv.DictWriter(f, FIELDS).writerow(row)
+            rows.append({k: str(v) for k, v in row.items()})
+    return rows
+
+
+def plot_curves(rows: Sequence[dict[str, str]], path: Path, title: str = "Benchmark 2 (obstacles)") -> None:
+    """Completion rate and lap time vs training steps, one line per task (mean over seeds), range over seeds shaded."""
+    by_task: dict[str, dict[int, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        laptime = float(r["mean_laptime_s"]) if r["mean_laptime_s"] not in ("", "None") else np.nan
+        by_task[r["task"]][int(r["step"])].append((100 * float(r["completion_rate"]), laptime))
+    fig, (ax_c, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
+    for task, points in sorted(by_task.items()):
+        steps = sorted(points)
+        values = [np.array(points[s]) for s in steps]
+        for ax, column in ((ax_c, 0), (ax_t, 1)):
+            mean = [np.nanmean(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
+            low = [np.nanmin(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
+            high = [np.nanmax(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
+            (line,) = ax.plot(steps, mean, marker="o", label=row_name(task))
+            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+    ax_c.set(xlabel="training steps", ylabel="laps completed (%)", ylim=(0, 100), title=title)
+    ax_t.set(xlabel="training steps", ylabel="mean lap time of completed laps (s)", title="lap time")
+    ax_c.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

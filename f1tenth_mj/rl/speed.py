@@ -1,0 +1,158 @@
+"""How fast training runs: env steps per second of the real training loop, and the cost of one TD3 update.
+
+`plain_update_ms` is the floor: the same TD3 update (twin critics, target smoothing, delayed actor, soft
+targets, fused Adam) written in plain PyTorch with nn.Linear, without TorchRL's TensorDict machinery.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
+from f1tenth_mj.rl.factories import make_optimizers, make_population_loss
+from f1tenth_mj.rl.train import td3_update, train_population
+
+OBS_DIM, ACTION_DIM = 14, 1
+
+
+def _timed(fn) -> tuple[float, float]:
+    """(wall, CPU) seconds of fn()."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def training_speed(simulator: str, track: str, members: int, steps: int, warmup: int = 100) -> dict[str, float]:
+    """Agent steps per second (wall and CPU) of `members` agents trained together for `steps` steps each."""
+    configs = [
+        TrainConfig(
+            env=EnvConfig(task="cth_mincurve", track=track, simulator=simulator, seed=seed),
+            collector=CollectorConfig(steps=steps, warmup_steps=warmup),
+            logging=LoggingConfig(checkpoint_every=10 * steps, progress_bar=False),
+        )
+        for seed in range(members)
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = [Path(tmp) / f"member_{k}" for k in range(members)]
+        # A first short run pays the one-off costs (track planning, imports) outside the measurement.
+        train_population([TrainConfig(env=configs[0].env, collector=CollectorConfig(steps=2, warmup_steps=1),
+                                      logging=configs[0].logging)], [Path(tmp) / "warm"])  # fmt: skip
+        wall, cpu = _timed(lambda: train_population(configs, dirs))
+    return {"wall": members * steps / wall, "cpu": members * steps / cpu}
+
+
+def _batch(members: int, batch_size: int) -> TensorDict:
+    done = torch.rand(members, batch_size, 1) < 0.02
+    return TensorDict(
+        {
+            "observation": torch.rand(members, batch_size, OBS_DIM),
+            "action": torch.rand(members, batch_size, ACTION_DIM) * 2 - 1,
+            "next": {
+                "observation": torch.rand(members, batch_size, OBS_DIM),
+                "reward": torch.randn(members, batch_size, 1),
+                "done": done,
+                "terminated": done,
+                "truncated": torch.zeros_like(done),
+            },
+        },
+        batch_size=[members, batch_size],
+    )
+
+
+def update_ms(members: int, repeats: int = 200) -> float:
+    """CPU milliseconds of one TD3 update of a population (the training loop's td3_update), actor every second."""
+    optim, network = OptimConfig(), NetworkConfig()
+    loss, updater = make_population_loss(optim, network, list(range(members)), OBS_DIM, ACTION_DIM)
+    actor_optim, critic_optim = make_optimizers(optim, loss)
+    batches = [_batch(members, optim.batch_size) for _ in range(8)]
+
+    def run(n):
+        for i in range(n):
+            td3_update(batches[i % 8], loss, critic_optim, actor_optim, updater, update_actor=i % 2 == 1)
+
+    run(10)
+    _, cpu = _timed(lambda: run(repeats))
+    return 1e3 * cpu / repeats
+
+
+def _mlp(sizes) -> nn.Sequential:
+    layers = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers += [nn.Linear(a, b)] + ([nn.ReLU()] if i < len(sizes) - 2 else [])
+    return nn.Sequential(*layers)
+
+
+def plain_update_ms(repeats: int = 200) -> float:
+    """CPU milliseconds of the same TD3 update of one agent in plain PyTorch: the floor of the update's cost."""
+    optim, hidden = OptimConfig(), list(NetworkConfig().hidden_sizes)
+    actor = _mlp([OBS_DIM, *hidden, ACTION_DIM])
+    critics = nn.ModuleList(_mlp([OBS_DIM + ACTION_DIM, *hidden, 1]) for _ in range(2))
+    target_actor, target_critics = _mlp([OBS_DIM, *hidden, ACTION_DIM]), nn.ModuleList(_mlp([OBS_DIM + ACTION_DIM, *hidden, 1]) for _ in range(2))
+    target_actor.load_state_dict(actor.state_dict())
+    target_critics.load_state_dict(critics.state_dict())
+    actor_optim = torch.optim.Adam(actor.parameters(), lr=optim.actor_lr, fused=True)
+    critic_optim = torch.optim.Adam(critics.parameters(), lr=optim.critic_lr, fused=True)
+    batches = [_batch(1, optim.batch_size)[0] for _ in range(8)]
+
+    def update(batch, update_actor):
+        obs, action, nxt = batch["observation"], batch["action"], batch["next"]
+        with torch.no_grad():
+            noise = (torch.randn_like(action) * optim.policy_noise).clamp(-optim.noise_clip, optim.noise_clip)
+            next_action = (torch.tanh(target_actor(nxt["observation"])) + noise).clamp(-1, 1)
+            next_input = torch.cat([next_action, nxt["observation"]], -1)
+            next_q = torch.min(*(q(next_input) for q in target_critics))
+            target = nxt["reward"] + optim.gamma * (~nxt["terminated"]) * next_q
+        q_input = torch.cat([action, obs], -1)
+        critic_loss = sum(((q(q_input) - target) ** 2).mean() for q in critics)
+        critic_optim.zero_grad()
+        critic_loss.backward()
+        critic_optim.step()
+        if update_actor:
+            actor_loss = -critics[0](torch.cat([torch.tanh(actor(obs)), obs], -1)).mean()
+            actor_optim.zero_grad()
+            actor_loss.backward()
+            actor_optim.step()
+            with torch.no_grad():
+                for net, target_net in ((actor, target_actor), (critics, target_critics)):
+                    torch._foreach_lerp_(list(target_net.parameters()), list(net.parameters()), optim.tau)
+
+    def run(n):
+        for i in range(n):
+            update(batches[i % 8], i % 2 == 1)
+
+    run(10)
+    _, cpu = _timed(lambda: run(repeats))
+    return 1e3 * cpu / repeats
+
+
+def training_benchmark(track: str, steps: int, population: int) -> dict[str, Any]:
+    """Every figure of scripts/bench_train.py, with the machine's load while it ran."""
+    torch.set_num_threads(1)
+    load_before = os.getloadavg()[0]
+    single_kinematic = training_speed("kinematic", track, 1, steps)
+    single_mujoco = training_speed("mujoco", track, 1, steps)
+    grouped = training_speed("kinematic", track, population, steps)
+    return {
+        "track": track,
+        "steps_per_run": steps,
+        "population": population,
+        "train_kinematic_steps_per_s": round(single_kinematic["wall"], 1),
+        "train_kinematic_steps_per_s_cpu": round(single_kinematic["cpu"], 1),
+        "train_mujoco_steps_per_s": round(single_mujoco["wall"], 1),
+        "train_mujoco_steps_per_s_cpu": round(single_mujoco["cpu"], 1),
+        "population_agent_steps_per_s": round(grouped["wall"], 1),
+        "population_agent_steps_per_s_cpu": round(grouped["cpu"], 1),
+        "update_ms": round(update_ms(1), 3),
+        "population_update_ms": round(update_ms(population), 3),
+        "plain_update_ms": round(plain_update_ms(), 3),
+        "load_average": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        "cpu_count": os.cpu_count(),
+    }
