@@ -1,23 +1,34 @@
 """The paper's protocol end to end: train every reward signal with several seeds, benchmark the agents beside
 pure pursuit and Follow-the-Gap in both simulators, and write the results folder.
 
-Every stage is resumable: a finished training run or evaluation is read back from disk, an unfinished run
-continues from its last checkpoint. Independent runs go to parallel processes.
+Resumable without loss: a run is finished when its newest checkpoint reached the protocol's steps, whatever
+else its folder holds; an unfinished run continues from its last checkpoint with a replay buffer; every
+evaluation records the checkpoint it evaluated and keeps its finished episodes, and is redone only when that
+checkpoint changed. Nothing is deleted unless asked (`fresh`). Agents are named by their run key, the run
+folder relative to the results folder, and a map by its path relative to the results folder, so a results
+folder reads the same from any working directory. The work goes to an engine (`f1tenth_mj.engines`): a local
+process pool or a Ray cluster.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import dataclasses
+import hashlib
 import json
-import multiprocessing
+import math
+import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
 
 import tasks as suite
+from f1tenth_mj.assets import resolve_map
+from f1tenth_mj.engines import Unit, make_engine, write_atomic
 from f1tenth_mj.evaluation import benchmark, plots, tables
+from f1tenth_mj.maps import load_map
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.logs import plot_training_curve
@@ -27,13 +38,16 @@ from f1tenth_mj.sim2real.transfer import transfer_matrix
 BASELINES = {False: "pure_pursuit", True: "follow_the_gap"}
 """The paper's baseline of each benchmark (by obstacles on/off)."""
 
+EPISODES_PER_UNIT = 50
+"""Episodes of one evaluation work unit (episodes are seeded by index, so any split gives the same episodes)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Protocol:
     """What to train and how to benchmark it."""
 
     track: str
-    """Built-in track name or map YAML path."""
+    """Built-in track name or map YAML path (`reproduce` stores a path relative to the results folder)."""
     tasks: tuple[str, ...] = suite.ALL_TASKS
     """Reward signals to train."""
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -76,19 +90,80 @@ class Run:
     task: str
     seed: int
     simulator: str
-    directory: Path
+
+    @property
+    def key(self) -> str:
+        """The run's folder relative to the results folder: the agent's name in every table and file."""
+        return f"runs/{self.simulator}/{self.task}/seed{self.seed}"
 
 
-def runs(protocol: Protocol, out: Path) -> list[Run]:
+def runs(protocol: Protocol) -> list[Run]:
     """Every training run of the protocol, in a fixed order."""
-    return [
-        Run(task, seed, sim, out / "runs" / sim / task / f"seed{seed}")
-        for sim in protocol.simulators for task in protocol.tasks for seed in protocol.seeds
-    ]
+    return [Run(task, seed, sim) for sim in protocol.simulators for task in protocol.tasks for seed in protocol.seeds]
 
 
-def train_run(protocol: Protocol, run: Run) -> dict:
-    """Trains one run to its steps, continuing from its last checkpoint when it has one."""
+# ----------------------------------------------------------------------------------------------- the track
+
+def track_reference(track: str, root: Path) -> str:
+    """How a results folder names its track: a built-in name as it is, a map YAML by its path relative to `root`."""
+    resolve_map(track)  # an unknown name fails here, naming it
+    if Path(track).suffix not in (".yaml", ".yml"):
+        return str(track)
+    path = Path(track).resolve()
+    if not path.is_file():
+        raise ValueError(f"track {str(track)!r}: no map YAML at {path}")
+    return os.path.relpath(path, Path(root).resolve())
+
+
+def track_files(reference: str, root: Path) -> tuple[str, ...]:
+    """The files of a track reference relative to `root` (its YAML and image; none for a built-in name)."""
+    if Path(reference).suffix not in (".yaml", ".yml"):
+        return ()
+    spec = load_map(Path(root) / reference)
+    return reference, os.path.relpath(spec.image_path, Path(root).resolve())
+
+
+def track_digest(reference: str, root: Path) -> str | None:
+    """SHA-256 of a map's files (None for a built-in name): the same map, wherever it was moved."""
+    files = track_files(reference, root)
+    return hashlib.sha256(b"".join((Path(root) / f).read_bytes() for f in files)).hexdigest() if files else None
+
+
+def _check_same_track(root: Path, reference: str) -> None:
+    """Refuses a results folder that holds another track's runs."""
+    path = root / "protocol.json"
+    if not path.is_file():
+        return
+    stored = json.loads(path.read_text())
+    old = stored["track"]
+    if old == reference:
+        return
+    if Path(old).suffix in (".yaml", ".yml") and Path(reference).suffix in (".yaml", ".yml"):
+        # Folders written before tracks were stored relative to them hold a path relative to the working directory.
+        if (root / reference).resolve() in {(root / old).resolve(), Path(old).resolve()}:
+            return
+        if stored.get("track_sha256") and stored["track_sha256"] == track_digest(reference, root):
+            return
+    raise ValueError(f"{root} holds results on track {old!r}, not {reference!r}: give another --out, "
+                     "or --fresh to discard them")
+
+
+# ----------------------------------------------------------------------------------------------- training
+
+def run_status(root: Path, run: Run, steps: int) -> str:
+    """`finished` (newest checkpoint reached `steps`), `resume` (a checkpoint with its replay buffer), `stuck`
+    (checkpoints short of `steps` without a replay buffer) or `new` (no checkpoint)."""
+    folder = Path(root) / run.key
+    done = checkpoint.checkpoint_steps(folder)
+    if done and done[-1] >= steps:
+        return "finished"
+    if any(checkpoint.replay_path(folder, s).is_file() for s in done):
+        return "resume"
+    return "stuck" if done else "new"
+
+
+def train_run(protocol: Protocol, run: Run, resume: bool) -> dict:
+    """Trains one run to the protocol's steps in the folder `run.key` of the working directory (a results folder)."""
     config = TrainConfig()
     config.env.task, config.env.track, config.env.simulator, config.env.seed = (
         run.task, protocol.track, run.simulator, run.seed)
@@ -96,38 +171,168 @@ def train_run(protocol: Protocol, run: Run) -> dict:
     config.logging.progress_bar = False
     # Short runs still checkpoint a few times, so an interrupted protocol loses little.
     config.logging.checkpoint_every = min(config.logging.checkpoint_every, max(1_000, protocol.steps // 5))
-    resumable = any(checkpoint.replay_path(run.directory, s).is_file() for s in checkpoint.checkpoint_steps(run.directory))
-    if run.directory.exists() and not resumable:
-        shutil.rmtree(run.directory)  # interrupted before its first checkpoint: nothing to keep
-    return train(config, run.directory, resume=resumable)
+    if not resume:
+        # Stopped before its first checkpoint: its logs describe steps that no checkpoint holds.
+        for name in ("episodes.csv", "updates.csv"):
+            (Path(run.key) / name).unlink(missing_ok=True)
+    return train(config, Path(run.key), resume=resume)
 
 
-def train_all(protocol: Protocol, out: Path, log=print) -> None:
-    """Trains every run, `protocol.workers` at a time."""
-    todo = runs(protocol, out)
-    if protocol.workers == 1:
-        for run in todo:
-            log(f"trained {run.simulator}/{run.task}/seed{run.seed}: {json.dumps(train_run(protocol, run))}")
-        return
-    context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no inherited threads
-    with concurrent.futures.ProcessPoolExecutor(protocol.workers, context) as pool:
-        futures = {pool.submit(train_run, protocol, run): run for run in todo}
-        for future in concurrent.futures.as_completed(futures):
-            run, summary = futures[future], future.result()
-            log(f"trained {run.simulator}/{run.task}/seed{run.seed}: {json.dumps(summary)}")
+def training_units(protocol: Protocol, root: Path, todo: list[tuple[Run, bool]]) -> list[Unit]:
+    """One work unit per run to train, given as (run, resume)."""
+    # A population trainer (several runs in one process) takes several runs per unit here: its outputs are their folders.
+    maps = track_files(protocol.track, root)
+    return [Unit(train_run, (protocol, run, resume), inputs=(*maps, run.key) if resume else maps,
+                 outputs=(run.key,), name=run.key) for run, resume in todo]
 
 
-def evaluate_agent(protocol: Protocol, agent: str, simulator: str, obstacles: bool, out: Path) -> list[benchmark.Episode]:
-    """The episodes of one agent on one benchmark, read back from `out` when already evaluated."""
-    path = out / "episodes.json"
-    if path.is_file():
-        return [benchmark.Episode(**row) for row in json.loads(path.read_text())]
-    laps = protocol.laps_obstacles if obstacles else protocol.laps_no_obstacles
-    setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed)
-    episodes = benchmark.evaluate(setup, laps, protocol.workers)
-    out.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps([dataclasses.asdict(e) for e in episodes]))
-    return episodes
+class Progress:
+    """Progress lines of one stage: units done of total, throughput and an ETA from the work done so far."""
+
+    def __init__(self, stage: str, total_work: float, units: int, unit_of_work: str, log):
+        self.stage, self.total, self.units, self.what, self.log = stage, total_work, units, unit_of_work, log
+        self.done_work, self.done_units, self.started = 0.0, 0, time.perf_counter()
+
+    def update(self, name: str, work: float, detail: str = "") -> None:
+        """One unit `name` finished, having done `work` of the stage's total."""
+        self.done_work += work
+        self.done_units += 1
+        elapsed = time.perf_counter() - self.started
+        rate = self.done_work / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done_work) / rate if rate > 0 else float("nan")
+        eta = "done" if self.done_units == self.units else f"ETA {left / 60:.1f} min" if math.isfinite(left) else ""
+        self.log(f"[{self.stage}] {self.done_units}/{self.units} {name}{detail}; {rate:.1f} {self.what}/s overall; {eta}")
+
+
+def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:
+    """Trains every unfinished run on `engine`; returns the keys of the runs that were finished already."""
+    status = {run: run_status(root, run, protocol.steps) for run in runs(protocol)}
+    stuck = [run.key for run, s in status.items() if s == "stuck"]
+    if stuck:
+        raise ValueError(
+            f"{len(stuck)} runs stopped short of {protocol.steps} steps and cannot continue (no replay buffer beside "
+            f"their checkpoints): {', '.join(stuck)}; give --steps of at most their last checkpoint to use them "
+            "as they are, or --fresh to train everything anew")
+    finished = {run.key for run, s in status.items() if s == "finished"}
+    todo = [(run, s == "resume") for run, s in status.items() if s != "finished"]
+    log(f"[train] {len(finished)} of {len(status)} runs finished, {len(todo)} to train")
+    if not todo:
+        return finished
+    remaining = {run.key: protocol.steps - (checkpoint.checkpoint_steps(root / run.key) or [0])[-1] for run, _ in todo}
+    progress = Progress("train", sum(remaining.values()), len(todo), "steps", log)
+    for unit, summary in engine.run(training_units(protocol, root, todo)):
+        progress.update(unit.name, remaining[unit.name],
+                        f" at step {summary['steps']} ({summary['steps_per_second']} steps/s)")
+    return finished
+
+
+# ----------------------------------------------------------------------------------------------- evaluation
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One agent on one benchmark in one simulator: `laps` episodes kept in `folder` (relative to the results)."""
+
+    folder: str
+    setup: benchmark.Setup
+    """Agent (a baseline or a run key) and episodes; the track is the protocol's reference."""
+    laps: int
+    run: Run | None = None
+    """The trained agent's run (None for a baseline)."""
+
+
+def evaluated_checkpoint(root: Path, run: Run) -> dict:
+    """Which checkpoint an evaluation of `run` evaluates (its newest): file, step and SHA-256."""
+    step = checkpoint.checkpoint_steps(root / run.key)[-1]
+    path = checkpoint.checkpoint_path(root / run.key, step)
+    return {"file": os.path.relpath(path, root), "step": step,
+            "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def evaluation_record(root: Path, evaluation: Evaluation) -> dict:
+    """What `evaluation.json` records of an evaluation: its setup besides the track, and the checkpoint evaluated."""
+    setup = dataclasses.asdict(evaluation.setup)
+    del setup["track"]  # one track per results folder, checked against protocol.json
+    return {"setup": setup, "checkpoint": evaluated_checkpoint(root, evaluation.run) if evaluation.run else None}
+
+
+def evaluate_episodes(setup: benchmark.Setup, indices: list[int]) -> list[dict]:
+    """The episodes `indices` of an evaluation, as rows (the work unit of an evaluation chunk)."""
+    evaluator = benchmark.Evaluator(setup)
+    return [dataclasses.asdict(evaluator.episode(index)) for index in indices]
+
+
+def _load_episodes(root: Path, evaluation: Evaluation, record: dict, adopt: bool) -> dict[int, dict]:
+    """The finished episodes of an evaluation that are still valid, by index; a stale evaluation starts again.
+
+    `adopt`: an evaluation written before evaluations recorded their checkpoint belongs to the current one
+    (true when its run was finished before this invocation trained anything).
+    """
+    folder = root / evaluation.folder
+    rows_path, record_path = folder / "episodes.json", folder / "evaluation.json"
+    stored = json.loads(record_path.read_text()) if record_path.is_file() else None
+    rows = json.loads(rows_path.read_text()) if rows_path.is_file() else []
+    if stored == record or (stored is None and rows and adopt):
+        if stored is None:
+            write_atomic(record_path, json.dumps(record, indent=2) + "\n")
+        return {row["episode"]: {**row, "agent": evaluation.setup.agent} for row in rows}
+    # New, or made from another checkpoint: the rows go first, so no record ever vouches for another's episodes.
+    write_atomic(rows_path, "[]")
+    write_atomic(record_path, json.dumps(record, indent=2) + "\n")
+    return {}
+
+
+def evaluate_all(protocol: Protocol, root: Path, evaluations: list[Evaluation], finished: set[str], engine,
+                 log=print) -> dict[str, list[benchmark.Episode]]:
+    """Every evaluation's episodes by folder, running on `engine` only the episodes not already kept."""
+    maps = track_files(protocol.track, root)
+    kept, units, owner = {}, [], {}
+    for evaluation in evaluations:
+        record = evaluation_record(root, evaluation)
+        adopt = evaluation.run is None or evaluation.run.key in finished
+        kept[evaluation.folder] = _load_episodes(root, evaluation, record, adopt)
+        missing = [i for i in range(evaluation.laps) if i not in kept[evaluation.folder]]
+        inputs = maps if evaluation.run is None else (
+            *maps, f"{evaluation.run.key}/config.json", record["checkpoint"]["file"])
+        for start in range(0, len(missing), EPISODES_PER_UNIT):
+            chunk = missing[start:start + EPISODES_PER_UNIT]
+            units.append(Unit(evaluate_episodes, (evaluation.setup, chunk), inputs=inputs,
+                              name=f"{evaluation.folder} episodes {chunk[0]}-{chunk[-1]}"))
+            owner[id(units[-1])] = evaluation.folder
+    total = sum(len(u.args[1]) for u in units)
+    log(f"[evaluate] {len(evaluations)} evaluations, {total} episodes to run in {len(units)} units")
+    if units:
+        progress = Progress("evaluate", total, len(units), "episodes", log)
+        for unit, rows in engine.run(units):
+            folder = owner[id(unit)]
+            kept[folder].update({row["episode"]: row for row in rows})
+            write_atomic(root / folder / "episodes.json", json.dumps([kept[folder][i] for i in sorted(kept[folder])]))
+            progress.update(unit.name, len(rows))
+    return {e.folder: [benchmark.Episode(**kept[e.folder][i]) for i in range(e.laps)] for e in evaluations}
+
+
+def evaluations(protocol: Protocol) -> list[Evaluation]:
+    """Every evaluation of the protocol: both benchmarks in each of its simulators, and Benchmark 2 of every
+    agent in the simulators it did not train in (the transfer)."""
+    found: dict[str, Evaluation] = {}
+
+    def add(folder: str, agent: str, simulator: str, obstacles: bool, run: Run | None):
+        laps = protocol.laps_obstacles if obstacles else protocol.laps_no_obstacles
+        setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed)
+        found.setdefault(folder, Evaluation(folder, setup, laps, run))
+
+    for simulator in protocol.simulators:
+        for obstacles in (False, True):
+            bench = "benchmark2" if obstacles else "benchmark1"
+            add(f"eval/{simulator}/{bench}/{BASELINES[obstacles]}", BASELINES[obstacles], simulator, obstacles, None)
+    for run in runs(protocol):
+        for obstacles in (False, True):
+            bench = "benchmark2" if obstacles else "benchmark1"
+            add(f"eval/{run.simulator}/{bench}/{run.task}/seed{run.seed}", run.key, run.simulator, obstacles, run)
+        for simulator in suite.SIMULATORS:
+            if simulator != run.simulator:
+                add(f"eval/transfer/{run.simulator}_to_{simulator}/{run.task}/seed{run.seed}",
+                    run.key, simulator, True, run)
+    return list(found.values())
 
 
 def _mean_std(values) -> tuple[float | None, float | None]:
@@ -156,28 +361,36 @@ def seed_table(protocol: Protocol, results: dict, simulator: str, obstacles: boo
     return rows
 
 
-def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
-    """Runs the whole protocol into `out` and returns its summary."""
-    out = Path(out)
+def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", address: str | None = None,
+              fresh: bool = False) -> dict:
+    """Runs the whole protocol into `out` on the engine named `engine` and returns its summary.
+
+    `fresh` discards the runs and evaluations `out` holds first; without it nothing there is deleted.
+    """
+    out = Path(out).resolve()
+    protocol = dataclasses.replace(protocol, track=track_reference(protocol.track, out))
+    track_files(protocol.track, out)  # a map that cannot be read fails here, before anything is written
+    if fresh:
+        for name in ("runs", "eval", "protocol.json"):
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+    _check_same_track(out, protocol.track)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "protocol.json").write_text(json.dumps(dataclasses.asdict(protocol), indent=2) + "\n")
-    train_all(protocol, out, log)
-    trained = runs(protocol, out)
+    stored = {**dataclasses.asdict(protocol), "track_sha256": track_digest(protocol.track, out)}
+    write_atomic(out / "protocol.json", json.dumps(stored, indent=2) + "\n")
+    todo = evaluations(protocol)
+    with contextlib.closing(make_engine(engine, out, protocol.workers, address)) as workers:
+        finished = train_all(protocol, out, workers, log)
+        episodes_of = evaluate_all(protocol, out, todo, finished, workers, log)
+    trained = runs(protocol)
 
     # results[(agent, simulator, obstacles)] = one list of episodes per seed (one list for a baseline).
     results: dict[tuple[str, str, bool], list[list[benchmark.Episode]]] = {}
-    for simulator in protocol.simulators:
-        for obstacles in (False, True):
-            bench = "benchmark2" if obstacles else "benchmark1"
-            baseline = BASELINES[obstacles]
-            results[(baseline, simulator, obstacles)] = [
-                evaluate_agent(protocol, baseline, simulator, obstacles, out / "eval" / simulator / bench / baseline)]
-            for task in protocol.tasks:
-                results[(task, simulator, obstacles)] = [
-                    evaluate_agent(protocol, str(r.directory), simulator, obstacles,
-                                   out / "eval" / simulator / bench / task / f"seed{r.seed}")
-                    for r in trained if r.task == task and r.simulator == simulator]
-            log(f"evaluated {simulator} {bench}")
+    for evaluation in todo:
+        setup = evaluation.setup
+        task = evaluation.run.task if evaluation.run else setup.agent
+        if evaluation.run is None or evaluation.run.simulator == setup.simulator:
+            results.setdefault((task, setup.simulator, setup.obstacles), []).append(episodes_of[evaluation.folder])
 
     summary = {"track": protocol.track, "tables": {}}
     for simulator in protocol.simulators:
@@ -186,18 +399,20 @@ def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
             rows = seed_table(protocol, results, simulator, obstacles)
             title = (f"{'Benchmark 2 (random obstacles)' if obstacles else 'Benchmark 1 (no obstacles)'} on "
                      f"{Path(protocol.track).stem}, {simulator} simulator")
-            (out / f"{name}.md").write_text(tables.to_markdown(rows, title))
+            write_atomic(out / f"{name}.md", tables.to_markdown(rows, title))
             tables.write_csv(rows, out / f"{name}.csv")
             summary["tables"][name] = rows
 
+    # Figures and the video are made here, from the driver's results folder, whichever engine trained.
+    track = str(out / protocol.track) if track_files(protocol.track, out) else protocol.track
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     for run in trained:
         if run.seed == protocol.seeds[0]:
-            plot_training_curve(run.directory / "episodes.csv", figures / f"training_{run.simulator}_{run.task}.png",
+            plot_training_curve(out / run.key / "episodes.csv", figures / f"training_{run.simulator}_{run.task}.png",
                                 title=f"{tables.row_name(run.task)} ({run.simulator})")
             for obstacles in (False, True):
-                evaluator = benchmark.Evaluator(benchmark.Setup(str(run.directory), protocol.track, run.simulator,
+                evaluator = benchmark.Evaluator(benchmark.Setup(str(out / run.key), track, run.simulator,
                                                                 obstacles, protocol.seed))
                 reference = getattr(evaluator.course, "mincurve" if "mincurve" in run.task else "centerline").line
                 ax = plots.plot_trajectory(evaluator.course.track, evaluator.trajectory(0), reference,
@@ -207,18 +422,10 @@ def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
                 plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
 
     # Every agent also races in the simulators it did not train in: the sim-to-sim transfer.
-    episodes, homes = {}, {}
-    for run in trained:
-        agent = str(run.directory)
-        homes[agent] = run.simulator
-        for simulator in suite.SIMULATORS:
-            episodes[(agent, simulator)] = evaluate_agent(
-                protocol, agent, simulator, True,
-                out / "eval" / simulator / "benchmark2" / run.task / f"seed{run.seed}"
-                if simulator == run.simulator else
-                out / "eval" / "transfer" / f"{run.simulator}_to_{simulator}" / run.task / f"seed{run.seed}")
-    cells = transfer_matrix(episodes, homes)
-    (out / "transfer.md").write_text(tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
+    transfer = {(e.setup.agent, e.setup.simulator): episodes_of[e.folder]
+                for e in todo if e.run is not None and e.setup.obstacles}
+    cells = transfer_matrix(transfer, {run.key: run.simulator for run in trained})
+    write_atomic(out / "transfer.md", tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
     tables.write_csv(cells, out / "transfer.csv")
     summary["transfer"] = cells
 
@@ -227,11 +434,11 @@ def reproduce(protocol: Protocol, out: Path, log=print) -> dict:
         from f1tenth_mj.render import render_episode  # needs a GL context: imported only to make the video
 
         run = next(r for r in trained if r.task == task and r.seed == protocol.seeds[0])
-        setup = benchmark.Setup(str(run.directory), protocol.track, run.simulator, True, protocol.seed)
+        setup = benchmark.Setup(str(out / run.key), track, run.simulator, True, protocol.seed)
         render_episode(benchmark.Evaluator(setup), out / "best_agent.mp4", camera="both", rays=True, raceline=True)
         summary["video"] = {"file": "best_agent.mp4", "task": task, "simulator": run.simulator, "seed": run.seed}
-    (out / "README.md").write_text(results_readme(protocol, summary))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_atomic(out / "README.md", results_readme(protocol, summary))
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
@@ -317,10 +524,11 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
     return "\n".join(text)
 
 
-def readme_tables(summary: dict, out: Path) -> str:
-    """The protocol's benchmark tables with the paper's numbers beside them, for the project README."""
+def readme_tables(summary: dict, out: Path, readme: Path) -> str:
+    """The protocol's benchmark tables with the paper's numbers beside them, for the Markdown file `readme`."""
     protocol = json.loads((Path(out) / "protocol.json").read_text())
-    text = [f"Made by `scripts/reproduce.py` ({Path(out) / 'README.md'} says how, and what agrees with the paper), "
+    results_readme_path = os.path.relpath(Path(out).resolve() / "README.md", Path(readme).resolve().parent)
+    text = [f"Made by `scripts/reproduce.py` ({results_readme_path} says how, and what agrees with the paper), "
             f"with seeds {protocol['seeds']}, {protocol['steps']} training steps per run (the paper: 100000), "
             f"{protocol['laps_no_obstacles']} laps of Benchmark 1 and {protocol['laps_obstacles']} of Benchmark 2 "
             "(the paper: 1000) per agent."]

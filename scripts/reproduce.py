@@ -2,9 +2,10 @@
 
     python scripts/reproduce.py --quick --out results/quick                       # minutes, built-in track
     python scripts/reproduce.py --track ../shared/maps/porto/porto.yaml --out results/porto   # the full protocol
+    python scripts/reproduce.py --track ... --out results/porto --engine ray --address auto   # on a Ray cluster
 
-Rerunning after an interruption skips what is finished and continues what is not. The summary JSON is
-printed last.
+Rerunning after an interruption skips what is finished and continues what is not; nothing is deleted
+unless --fresh. The summary JSON is printed last.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: videos render offscreen
 
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
+from f1tenth_mj.engines import ENGINES  # noqa: E402
 from f1tenth_mj.experiments import Protocol, readme_tables, reproduce  # noqa: E402
 from f1tenth_mj.readme import replace_block  # noqa: E402
 
@@ -35,10 +37,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--laps-no-obstacles", type=int, help="Benchmark 1 episodes per agent (default 10)")
     parser.add_argument("--laps-obstacles", type=int, help="Benchmark 2 episodes per agent (default 1000)")
     parser.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    parser.add_argument("--engine", choices=ENGINES, default="local",
+                        help="where the work runs: local processes (default) or a Ray cluster")
+    parser.add_argument("--address", help="Ray cluster to join with --engine ray: auto or HOST:PORT (default: start one here)")
+    parser.add_argument("--fresh", action="store_true", help="discard the runs and evaluations in --out and start over")
     parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's results block")
     args = parser.parse_args(argv)
     if args.track is None and not args.quick:
         parser.error("give --track MAP_OR_NAME, or --quick for the built-in oval_small")
+    if args.address is not None and args.engine != "ray":
+        parser.error(f"--address {args.address} needs --engine ray")
     return args
 
 
@@ -50,9 +58,9 @@ def main(argv=None) -> dict:
                  ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
                  if getattr(args, name) is not None}
     protocol = dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
-    summary = reproduce(protocol, args.out)
+    summary = reproduce(protocol, args.out, engine=args.engine, address=args.address, fresh=args.fresh)
     if args.readme:
-        replace_block(args.readme, "results", readme_tables(summary, args.out))
+        replace_block(args.readme, "results", readme_tables(summary, args.out, args.readme))
     line = {"out": str(args.out), "track": protocol.track, "tables": list(summary["tables"]),
             "video": summary.get("video", {}).get("file")}
     print(json.dumps(line))
