@@ -1,19 +1,41 @@
-"""The reproduction protocol: runs end to end in small, writes its tables, and resumes without redoing work."""
+"""The reproduction protocol: runs end to end in small, writes its tables, and resumes without losing or redoing work."""
 
+import dataclasses
 import json
+import re
+import shutil
 
 import pytest
 
-from f1tenth_mj.experiments import Protocol, best_task, fastest_task, reproduce, runs
+from f1tenth_mj.assets import TRACKS_DIR
+from f1tenth_mj.experiments import Protocol, best_task, fastest_task, readme_tables, reproduce, runs
 from f1tenth_mj.readme import replace_block
+from f1tenth_mj.rl import checkpoint
+
+RUN = "runs/kinematic/cth_mincurve/seed0"
+
+
+def tiny_protocol(**changes) -> Protocol:
+    protocol = Protocol(track="oval_small", tasks=("cth_mincurve",), seeds=(0,), simulators=("kinematic",),
+                        steps=100, warmup_steps=50, laps_no_obstacles=1, laps_obstacles=3, workers=1)
+    return dataclasses.replace(protocol, **changes)
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    protocol = Protocol(track="oval_small", tasks=("cth_mincurve",), seeds=(0,), simulators=("kinematic",),
-                        steps=100, warmup_steps=50, laps_no_obstacles=1, laps_obstacles=3, workers=1)
-    out = tmp_path_factory.mktemp("protocol")
+    protocol, out = tiny_protocol(), tmp_path_factory.mktemp("protocol")
     return protocol, out, reproduce(protocol, out, log=lambda _: None)
+
+
+def rerun(protocol, out, **kw) -> list[str]:
+    """Reproduces again into `out`; returns the progress lines."""
+    lines = []
+    reproduce(protocol, out, log=lines.append, **kw)
+    return lines
+
+
+def mtimes(folder) -> dict:
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
 
 
 def test_protocol_writes_both_tables_with_every_agent(tiny):
@@ -29,20 +51,128 @@ def test_protocol_writes_both_tables_with_every_agent(tiny):
 
 def test_every_episode_is_kept(tiny):
     protocol, out, _ = tiny
-    for run in runs(protocol, out):
+    for run in runs(protocol):
         episodes = json.loads((out / "eval" / "kinematic" / "benchmark2" / run.task / "seed0" / "episodes.json").read_text())
         assert len(episodes) == protocol.laps_obstacles
+        assert {e["agent"] for e in episodes} == {run.key}
         assert {e["outcome"] for e in episodes} <= {"completed", "crashed", "timeout", "physics_failure"}
 
 
 def test_rerun_skips_finished_work(tiny):
     protocol, out, summary = tiny
-    evaluations = {p: p.stat().st_mtime_ns for p in (out / "eval").rglob("episodes.json")}
-    steps = json.loads((out / "runs" / "kinematic" / "cth_mincurve" / "seed0" / "config.json").read_text())
-    again = reproduce(protocol, out, log=lambda _: None)
-    assert again["tables"] == summary["tables"]
-    assert {p: p.stat().st_mtime_ns for p in (out / "eval").rglob("episodes.json")} == evaluations
-    assert json.loads((out / "runs" / "kinematic" / "cth_mincurve" / "seed0" / "config.json").read_text()) == steps
+    before = mtimes(out / "eval") | mtimes(out / "runs")
+    lines = rerun(protocol, out)
+    assert "[train] 1 of 1 runs finished, 0 to train" in lines
+    assert any(line.endswith(" 0 episodes to run in 0 units") for line in lines)
+    assert json.loads((out / "summary.json").read_text())["tables"] == summary["tables"]
+    assert mtimes(out / "eval") | mtimes(out / "runs") == before
+
+
+def test_no_absolute_path_is_written(tiny):
+    _, out, _ = tiny
+    for path in out.rglob("*"):
+        if path.suffix in (".json", ".csv", ".md"):
+            assert str(out) not in path.read_text(), path
+
+
+def test_finished_run_without_replay_is_neither_deleted_nor_retrained(tiny, tmp_path):
+    """As results/porto is committed: final checkpoints only, evaluations from before they recorded their checkpoint."""
+    protocol, out, summary = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    for replay in (copy / RUN / "checkpoints").glob("replay_*.pt"):
+        replay.unlink()
+    for record in (copy / "eval").rglob("evaluation.json"):
+        record.unlink()
+    for rows in (copy / "eval").rglob("episodes.json"):  # as written with a --out relative to the working directory
+        rows.write_text(rows.read_text().replace(f'"{RUN}"', f'"results/porto/{RUN}"'))
+    before = mtimes(copy / "runs") | mtimes(copy / "eval")
+    lines = rerun(protocol, copy)
+    assert "[train] 1 of 1 runs finished, 0 to train" in lines
+    assert any(line.endswith(" 0 episodes to run in 0 units") for line in lines)
+    after = mtimes(copy / "runs") | mtimes(copy / "eval")
+    assert {p: after.get(p) for p in before} == before  # nothing deleted or rewritten; only records added
+    assert json.loads((copy / "summary.json").read_text())["tables"] == summary["tables"]
+    record = json.loads((copy / "eval" / "kinematic" / "benchmark2" / "cth_mincurve" / "seed0" / "evaluation.json").read_text())
+    assert record["checkpoint"]["step"] == checkpoint.checkpoint_steps(copy / RUN)[-1]
+
+
+def test_longer_training_resumes_and_redoes_only_its_evaluations(tiny, tmp_path):
+    protocol, out, _ = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    first = checkpoint.checkpoint_steps(copy / RUN)
+    baseline = copy / "eval" / "kinematic" / "benchmark2" / "follow_the_gap" / "episodes.json"
+    baseline_mtime = baseline.stat().st_mtime_ns
+    lines = rerun(dataclasses.replace(protocol, steps=250), copy)
+    assert "[train] 0 of 1 runs finished, 1 to train" in lines
+    steps = checkpoint.checkpoint_steps(copy / RUN)
+    assert steps[: len(first)] == first and steps[-1] >= 250  # resumed: the old checkpoints are still there
+    assert baseline.stat().st_mtime_ns == baseline_mtime
+    # The trained agent's three evaluations start again for its new checkpoint, the baselines' do not.
+    assert any(line.endswith(f" {1 + 3 + 3} episodes to run in 3 units") for line in lines)
+    record = json.loads((copy / "eval" / "kinematic" / "benchmark2" / "cth_mincurve" / "seed0" / "evaluation.json").read_text())
+    assert record["checkpoint"]["step"] == steps[-1]
+
+
+def test_more_laps_run_only_the_new_episodes(tiny, tmp_path):
+    protocol, out, _ = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    rows = copy / "eval" / "kinematic" / "benchmark2" / "follow_the_gap" / "episodes.json"
+    kept = json.loads(rows.read_text())
+    lines = rerun(dataclasses.replace(protocol, laps_obstacles=5), copy)
+    # Two new episodes for each of the three Benchmark 2 evaluations (baseline, agent at home, agent transferred).
+    assert any(line.endswith(" 6 episodes to run in 3 units") for line in lines)
+    assert json.loads(rows.read_text())[:3] == kept and len(json.loads(rows.read_text())) == 5
+    assert "Benchmark 2 5 laps per agent" in (copy / "README.md").read_text()
+
+
+def test_run_short_of_its_steps_without_replay_is_refused_unless_fresh(tiny, tmp_path):
+    protocol, out, _ = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    for replay in (copy / RUN / "checkpoints").glob("replay_*.pt"):
+        replay.unlink()
+    with pytest.raises(ValueError, match=f"cannot continue.*{RUN}.*--fresh"):
+        reproduce(dataclasses.replace(protocol, steps=250), copy, log=lambda _: None)
+    assert (copy / RUN / "checkpoints").is_dir()  # refused: nothing touched
+    lines = rerun(dataclasses.replace(protocol, steps=250), copy, fresh=True)
+    assert "[train] 0 of 1 runs finished, 1 to train" in lines
+    assert checkpoint.checkpoint_steps(copy / RUN)[0] >= 250  # trained anew: one final checkpoint
+
+
+def test_run_stopped_before_its_first_checkpoint_starts_again(tiny, tmp_path):
+    protocol, out, _ = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / RUN / "checkpoints")
+    lines = rerun(protocol, copy)
+    assert "[train] 0 of 1 runs finished, 1 to train" in lines
+    assert (copy / RUN / "episodes.csv").read_text() == (out / RUN / "episodes.csv").read_text()
+
+
+def test_another_track_in_the_same_folder_is_refused(tiny):
+    protocol, out, _ = tiny
+    with pytest.raises(ValueError, match="holds results on track 'oval_small', not 'hairpins'"):
+        reproduce(dataclasses.replace(protocol, track="hairpins"), out, log=lambda _: None)
+
+
+def test_map_path_resolves_the_same_from_any_working_directory(tmp_path, monkeypatch):
+    """A map is stored relative to the results folder; an absolute --out leaves no absolute path behind."""
+    out = tmp_path / "results"
+    protocol = tiny_protocol(track=str(TRACKS_DIR / "oval_small" / "map.yaml"), laps_obstacles=1)
+    summary = reproduce(protocol, out, log=lambda _: None)
+    stored = json.loads((out / "protocol.json").read_text())["track"]
+    assert not stored.startswith("/") and (out / stored).resolve() == (TRACKS_DIR / "oval_small" / "map.yaml")
+    assert summary["track"] == stored
+    monkeypatch.chdir(TRACKS_DIR)
+    lines = rerun(dataclasses.replace(protocol, track="oval_small/map.yaml"), out)
+    assert "[train] 1 of 1 runs finished, 0 to train" in lines
+    for path in out.rglob("*"):
+        if path.suffix in (".json", ".csv", ".md"):
+            text = path.read_text()  # the relative reference holds the path after its ../
+            assert str(tmp_path) not in text and not re.search(rf"(?<!\.\.){re.escape(str(TRACKS_DIR))}", text), path
 
 
 def test_fastest_task_needs_half_the_laps():
@@ -57,6 +187,12 @@ def test_fastest_task_needs_half_the_laps():
 def test_unknown_task_is_refused():
     with pytest.raises(ValueError, match="unknown tasks"):
         Protocol(track="oval_small", tasks=("fastest",))
+
+
+def test_readme_tables_name_the_results_relative_to_the_readme(tiny):
+    _, out, summary = tiny
+    text = readme_tables(summary, out, out.parent / "README.md")
+    assert f"({out.name}/README.md says how" in text and str(out) not in text
 
 
 def test_readme_block_is_replaced_and_a_missing_block_is_an_error(tmp_path):
