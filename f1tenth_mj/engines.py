@@ -4,7 +4,8 @@ A work unit is a picklable function called as `fn(*args)` with a results folder 
 it reads and writes paths relative to that folder (`..` included, for a map that lives beside it). The local
 engine runs it in the driver's results folder itself. The Ray engine runs it on any node, in a fresh folder
 holding copies of the unit's `inputs`; what the unit leaves in its `outputs` travels back as bytes and is
-written into the driver's results folder, which stays the one truth. Both hand back results as units finish.
+written into the driver's results folder, which stays the one truth. Both take units with `submit` and
+hand back results with `finished` as units finish, so a result can submit the next unit.
 """
 
 from __future__ import annotations
@@ -60,25 +61,37 @@ class LocalEngine:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.root, self.workers = Path(root).resolve(), workers
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self._waiting: list[Unit] = []
+        self._running: dict[concurrent.futures.Future, Unit] = {}
 
-    def run(self, units: Iterable[Unit]) -> Iterator[tuple[Unit, Any]]:
-        """Runs every unit and yields (unit, result) as each finishes; the first failure is raised."""
-        units = list(units)
-        if self.workers == 1 or len(units) <= 1:
-            for unit in units:
-                yield unit, _call(str(self.root), unit.fn, unit.args)
+    def submit(self, unit: Unit) -> None:
+        """Queues a unit; it runs when `finished` is iterated."""
+        if self.workers == 1:
+            self._waiting.append(unit)
             return
-        context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no inherited threads
-        pool = concurrent.futures.ProcessPoolExecutor(min(self.workers, len(units)), context)
-        try:
-            futures = {pool.submit(_call, str(self.root), u.fn, u.args): u for u in units}
-            for future in concurrent.futures.as_completed(futures):
-                yield futures[future], future.result()
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        if self._pool is None:
+            context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no inherited threads
+            self._pool = concurrent.futures.ProcessPoolExecutor(self.workers, context)
+        self._running[self._pool.submit(_call, str(self.root), unit.fn, unit.args)] = unit
+
+    def finished(self) -> Iterator[tuple[Unit, Any]]:
+        """(unit, result) as each unit finishes, until none is left, units submitted meanwhile included."""
+        while self._waiting:
+            unit = self._waiting.pop(0)
+            yield unit, _call(str(self.root), unit.fn, unit.args)
+        while self._running:
+            done, _ = concurrent.futures.wait(self._running, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in done:
+                yield self._running.pop(future), future.result()
 
     def close(self) -> None:
-        """Nothing to release: each run() owns its pool."""
+        """Stops the worker processes; units not started are dropped, running ones are waited for."""
+        self._waiting.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._running.clear()
 
 
 def _inside(root: Path, relative: str) -> Path:
@@ -155,34 +168,37 @@ class RayEngine:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report leaves the machine unasked
             ray.init(address=address, log_to_driver=False)
         self._task = ray.remote(num_cpus=1, max_retries=0)(run_elsewhere)
+        self._waiting: list[Unit] = []
+        self._running: dict[Any, Unit] = {}
+        self._window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
 
-    def run(self, units: Iterable[Unit]) -> Iterator[tuple[Unit, Any]]:
-        """Runs every unit and yields (unit, result) as each finishes; the first failure is raised."""
+    def submit(self, unit: Unit) -> None:
+        """Queues a unit; it is sent to the cluster, with its input files, when there is room."""
+        self._waiting.append(unit)
+
+    def finished(self) -> Iterator[tuple[Unit, Any]]:
+        """(unit, result) as each unit finishes, until none is left, units submitted meanwhile included."""
         ray = self.ray
-        waiting = list(units)[::-1]
-        # Files are packed only when their unit is submitted: a whole protocol's replay buffers never sit in memory.
-        window = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
-        running: dict[Any, Unit] = {}
-        try:
-            while waiting or running:
-                while waiting and len(running) < window:
-                    unit = waiting.pop()
-                    files = pack(self.root, unit.inputs)
-                    running[self._task.remote(unit.fn, unit.args, files, unit.outputs)] = unit
-                (ref,), _ = ray.wait(list(running), num_returns=1)
-                unit = running.pop(ref)
-                try:
-                    result, changed, deleted = ray.get(ref)
-                except ray.exceptions.RayTaskError as error:
-                    raise error.as_instanceof_cause() from None  # the unit's own error, not Ray's wrapper
-                unpack(self.root, changed, deleted, unit.outputs)
-                yield unit, result
-        finally:
-            for ref in running:
-                ray.cancel(ref, force=True)
+        while self._waiting or self._running:
+            # Files are packed only when their unit goes out: a protocol's replay buffers never all sit in memory.
+            while self._waiting and len(self._running) < self._window:
+                unit = self._waiting.pop(0)
+                self._running[self._task.remote(unit.fn, unit.args, pack(self.root, unit.inputs), unit.outputs)] = unit
+            (ref,), _ = ray.wait(list(self._running), num_returns=1)
+            unit = self._running.pop(ref)
+            try:
+                result, changed, deleted = ray.get(ref)
+            except ray.exceptions.RayTaskError as error:
+                raise error.as_instanceof_cause() from None  # the unit's own error, not Ray's wrapper
+            unpack(self.root, changed, deleted, unit.outputs)
+            yield unit, result
 
     def close(self) -> None:
-        """Disconnects from the cluster (stopping it when this engine started it)."""
+        """Cancels what is still running and disconnects (stopping the cluster when this engine started it)."""
+        self._waiting.clear()
+        for ref in self._running:
+            self.ray.cancel(ref, force=True)
+        self._running.clear()
         if self._started:
             self.ray.shutdown()
 

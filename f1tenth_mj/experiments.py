@@ -63,7 +63,10 @@ class Protocol:
     laps_obstacles: int = 1000
     """Episodes of Benchmark 2 per agent (the paper's 1000)."""
     workers: int = 2
-    """Parallel processes."""
+    """Parallel processes (local engine)."""
+    segment_steps: int = 20_000
+    """Steps of one training work unit (a run continues unit after unit from its last checkpoint): what an
+    interrupted driver loses at most of each run in flight on an engine that ships results back (Ray)."""
     seed: int = 0
     """Seed of the evaluation episodes' obstacles."""
 
@@ -79,7 +82,7 @@ class Protocol:
         bad = [s for s in self.simulators if s not in suite.SIMULATORS]
         if bad:
             raise ValueError(f"unknown simulators {bad}; choose from {', '.join(suite.SIMULATORS)}")
-        if self.steps < 1 or self.laps_no_obstacles < 1 or self.laps_obstacles < 1 or not self.seeds:
+        if min(self.steps, self.segment_steps, self.laps_no_obstacles, self.laps_obstacles) < 1 or not self.seeds:
             raise ValueError(f"steps, laps and seeds must be positive: {self}")
 
 
@@ -115,18 +118,26 @@ def track_reference(track: str, root: Path) -> str:
     return os.path.relpath(path, Path(root).resolve())
 
 
+def resolve_track(reference: str, root: Path) -> str:
+    """A track reference of the results folder `root` as `load_course` takes it from anywhere."""
+    if Path(reference).suffix not in (".yaml", ".yml"):
+        return reference
+    # Lexically: `root` may not exist yet, and the reference was made between resolved paths.
+    return os.path.normpath(Path(root).resolve() / reference)
+
+
 def track_files(reference: str, root: Path) -> tuple[str, ...]:
     """The files of a track reference relative to `root` (its YAML and image; none for a built-in name)."""
     if Path(reference).suffix not in (".yaml", ".yml"):
         return ()
-    spec = load_map(Path(root) / reference)
+    spec = load_map(resolve_track(reference, root))
     return reference, os.path.relpath(spec.image_path, Path(root).resolve())
 
 
 def track_digest(reference: str, root: Path) -> str | None:
     """SHA-256 of a map's files (None for a built-in name): the same map, wherever it was moved."""
     files = track_files(reference, root)
-    return hashlib.sha256(b"".join((Path(root) / f).read_bytes() for f in files)).hexdigest() if files else None
+    return hashlib.sha256(b"".join(Path(resolve_track(f, root)).read_bytes() for f in files)).hexdigest() if files else None
 
 
 def _check_same_track(root: Path, reference: str) -> None:
@@ -140,7 +151,7 @@ def _check_same_track(root: Path, reference: str) -> None:
         return
     if Path(old).suffix in (".yaml", ".yml") and Path(reference).suffix in (".yaml", ".yml"):
         # Folders written before tracks were stored relative to them hold a path relative to the working directory.
-        if (root / reference).resolve() in {(root / old).resolve(), Path(old).resolve()}:
+        if resolve_track(reference, root) in {resolve_track(old, root), str(Path(old).resolve())}:
             return
         if stored.get("track_sha256") and stored["track_sha256"] == track_digest(reference, root):
             return
@@ -162,12 +173,17 @@ def run_status(root: Path, run: Run, steps: int) -> str:
     return "stuck" if done else "new"
 
 
-def train_run(protocol: Protocol, run: Run, resume: bool) -> dict:
-    """Trains one run to the protocol's steps in the folder `run.key` of the working directory (a results folder)."""
+def _start_step(root: Path, run: Run, steps: int) -> int:
+    """The step an unfinished run continues from: its newest checkpoint with a replay buffer, else 0."""
+    return checkpoint.latest_resumable(root / run.key) if run_status(root, run, steps) == "resume" else 0
+
+
+def train_run(protocol: Protocol, run: Run, resume: bool, until: int) -> dict:
+    """Trains one run to step `until` in the folder `run.key` of the working directory (a results folder)."""
     config = TrainConfig()
     config.env.task, config.env.track, config.env.simulator, config.env.seed = (
         run.task, protocol.track, run.simulator, run.seed)
-    config.collector.steps, config.collector.warmup_steps = protocol.steps, protocol.warmup_steps
+    config.collector.steps, config.collector.warmup_steps = until, protocol.warmup_steps
     config.logging.progress_bar = False
     # Short runs still checkpoint a few times, so an interrupted protocol loses little.
     config.logging.checkpoint_every = min(config.logging.checkpoint_every, max(1_000, protocol.steps // 5))
@@ -178,30 +194,31 @@ def train_run(protocol: Protocol, run: Run, resume: bool) -> dict:
     return train(config, Path(run.key), resume=resume)
 
 
-def training_units(protocol: Protocol, root: Path, todo: list[tuple[Run, bool]]) -> list[Unit]:
-    """One work unit per run to train, given as (run, resume)."""
-    # A population trainer (several runs in one process) takes several runs per unit here: its outputs are their folders.
+def training_unit(protocol: Protocol, root: Path, run: Run) -> Unit:
+    """The work unit that trains `run` one segment further, from its last checkpoint when it has one."""
+    # A population trainer (several runs in one process) goes here: one unit for several runs, their folders
+    # its inputs and outputs, and `train_all` submits the population's next unit when it returns.
+    start = _start_step(root, run, protocol.steps)
+    until = min(protocol.steps, (start // protocol.segment_steps + 1) * protocol.segment_steps)
+    resume = start > 0
     maps = track_files(protocol.track, root)
-    return [Unit(train_run, (protocol, run, resume), inputs=(*maps, run.key) if resume else maps,
-                 outputs=(run.key,), name=run.key) for run, resume in todo]
+    return Unit(train_run, (protocol, run, resume, until), inputs=(*maps, run.key) if resume else maps,
+                outputs=(run.key,), name=run.key)
 
 
 class Progress:
-    """Progress lines of one stage: units done of total, throughput and an ETA from the work done so far."""
+    """Throughput and ETA of one stage, from the work done so far."""
 
-    def __init__(self, stage: str, total_work: float, units: int, unit_of_work: str, log):
-        self.stage, self.total, self.units, self.what, self.log = stage, total_work, units, unit_of_work, log
-        self.done_work, self.done_units, self.started = 0.0, 0, time.perf_counter()
+    def __init__(self, stage: str, total: float, what: str, log):
+        self.stage, self.total, self.what, self.log = stage, total, what, log
+        self.done, self.started = 0.0, time.perf_counter()
 
-    def update(self, name: str, work: float, detail: str = "") -> None:
-        """One unit `name` finished, having done `work` of the stage's total."""
-        self.done_work += work
-        self.done_units += 1
-        elapsed = time.perf_counter() - self.started
-        rate = self.done_work / elapsed if elapsed > 0 else 0.0
-        left = (self.total - self.done_work) / rate if rate > 0 else float("nan")
-        eta = "done" if self.done_units == self.units else f"ETA {left / 60:.1f} min" if math.isfinite(left) else ""
-        self.log(f"[{self.stage}] {self.done_units}/{self.units} {name}{detail}; {rate:.1f} {self.what}/s overall; {eta}")
+    def update(self, work: float, line: str) -> None:
+        """`work` more is done; logs `line` with the stage's throughput and ETA."""
+        self.done = min(self.total, self.done + work)
+        rate = self.done / max(time.perf_counter() - self.started, 1e-9)
+        eta = "done" if self.done >= self.total else f"ETA {(self.total - self.done) / rate / 60:.1f} min" if rate else ""
+        self.log(f"[{self.stage}] {line}; {rate:.1f} {self.what}/s overall; {eta}")
 
 
 def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:
@@ -214,15 +231,26 @@ def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:
             f"their checkpoints): {', '.join(stuck)}; give --steps of at most their last checkpoint to use them "
             "as they are, or --fresh to train everything anew")
     finished = {run.key for run, s in status.items() if s == "finished"}
-    todo = [(run, s == "resume") for run, s in status.items() if s != "finished"]
+    todo = [run for run, s in status.items() if s != "finished"]
     log(f"[train] {len(finished)} of {len(status)} runs finished, {len(todo)} to train")
     if not todo:
         return finished
-    remaining = {run.key: protocol.steps - (checkpoint.checkpoint_steps(root / run.key) or [0])[-1] for run, _ in todo}
-    progress = Progress("train", sum(remaining.values()), len(todo), "steps", log)
-    for unit, summary in engine.run(training_units(protocol, root, todo)):
-        progress.update(unit.name, remaining[unit.name],
-                        f" at step {summary['steps']} ({summary['steps_per_second']} steps/s)")
+    reached = {run.key: _start_step(root, run, protocol.steps) for run in todo}
+    progress = Progress("train", sum(protocol.steps - reached[r.key] for r in todo), "steps", log)
+    for run in todo:
+        engine.submit(training_unit(protocol, root, run))
+    finished_runs = len(finished)
+    for unit, summary in engine.finished():
+        run = unit.args[1]
+        if summary["steps"] <= reached[run.key]:
+            raise RuntimeError(f"training {run.key} did not get past step {reached[run.key]}")
+        work, reached[run.key] = min(summary["steps"], protocol.steps) - reached[run.key], summary["steps"]
+        if run_status(root, run, protocol.steps) == "finished":
+            finished_runs += 1
+        else:
+            engine.submit(training_unit(protocol, root, run))
+        progress.update(work, f"{run.key} at step {summary['steps']} of {protocol.steps} "
+                              f"({summary['steps_per_second']} steps/s); {finished_runs} of {len(status)} runs finished")
     return finished
 
 
@@ -301,12 +329,14 @@ def evaluate_all(protocol: Protocol, root: Path, evaluations: list[Evaluation], 
     total = sum(len(u.args[1]) for u in units)
     log(f"[evaluate] {len(evaluations)} evaluations, {total} episodes to run in {len(units)} units")
     if units:
-        progress = Progress("evaluate", total, len(units), "episodes", log)
-        for unit, rows in engine.run(units):
+        progress = Progress("evaluate", total, "episodes", log)
+        for unit in units:
+            engine.submit(unit)
+        for count, (unit, rows) in enumerate(engine.finished(), 1):
             folder = owner[id(unit)]
             kept[folder].update({row["episode"]: row for row in rows})
             write_atomic(root / folder / "episodes.json", json.dumps([kept[folder][i] for i in sorted(kept[folder])]))
-            progress.update(unit.name, len(rows))
+            progress.update(len(rows), f"{count}/{len(units)} {unit.name}")
     return {e.folder: [benchmark.Episode(**kept[e.folder][i]) for i in range(e.laps)] for e in evaluations}
 
 
@@ -404,7 +434,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
             summary["tables"][name] = rows
 
     # Figures and the video are made here, from the driver's results folder, whichever engine trained.
-    track = str(out / protocol.track) if track_files(protocol.track, out) else protocol.track
+    track = resolve_track(protocol.track, out)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     for run in trained:

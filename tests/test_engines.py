@@ -1,6 +1,5 @@
 """The engines: a unit run elsewhere sees copies of its inputs, and only what it changed in its outputs comes back."""
 
-import os
 from pathlib import Path
 
 import pytest
@@ -54,10 +53,12 @@ def test_nothing_is_written_outside_the_units_outputs(results, path):
 
 
 def test_local_engine_runs_units_in_the_results_folder(results):
-    (unit, (track, folder)), = LocalEngine(results, workers=1).run([Unit(_work, name="a")])
+    engine = LocalEngine(results, workers=1)
+    engine.submit(Unit(_work, name="a"))
+    (unit, (track, folder)), = engine.finished()
     assert unit.name == "a" and folder == "results" and track == "image: track.png\n"
-    assert (results / "runs/a/checkpoints/step_2.pt").is_file() and Path.cwd() != results
-    assert os.getcwd() != str(results)
+    assert (results / "runs/a/checkpoints/step_2.pt").is_file()  # written in place
+    assert Path.cwd() != results  # the driver's working directory is given back
 
 
 def test_engine_choice_is_checked(tmp_path):

@@ -211,3 +211,13 @@ def test_best_task_completes_the_most_laps():
         {"Vehicle/Reward Name": "Minimum steering", "Avg. time (s)": 7.0, "% Complete": 16.0},
     ]
     assert best_task(rows, ("cth_mincurve", "no_racing", "min_steering")) == "min_steering"
+
+
+def test_training_in_segments_equals_training_straight(tiny, tmp_path):
+    """Each segment is a work unit continuing from the last checkpoint; the run is the same as in one go."""
+    protocol, out, _ = tiny
+    lines = rerun(dataclasses.replace(protocol, segment_steps=40), tmp_path / "results")
+    segments = [line for line in lines if line.startswith(f"[train] {RUN} at step")]
+    assert len(segments) >= 2 and "0 of 1 runs finished" in segments[0] and "ETA" in segments[0]
+    assert "1 of 1 runs finished" in segments[-1] and segments[-1].endswith("done")
+    assert (tmp_path / "results" / RUN / "episodes.csv").read_text() == (out / RUN / "episodes.csv").read_text()
