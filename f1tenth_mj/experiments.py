@@ -178,8 +178,8 @@ def _start_step(root: Path, run: Run, steps: int) -> int:
     return checkpoint.latest_resumable(root / run.key) if run_status(root, run, steps) == "resume" else 0
 
 
-def train_run(protocol: Protocol, run: Run, resume: bool, until: int) -> dict:
-    """Trains one run to step `until` in the folder `run.key` of the working directory (a results folder)."""
+def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
+    """The training config of `run`, trained to step `until`; its track resolves from the results folder."""
     config = TrainConfig()
     config.env.task, config.env.track, config.env.simulator, config.env.seed = (
         run.task, protocol.track, run.simulator, run.seed)
@@ -187,17 +187,23 @@ def train_run(protocol: Protocol, run: Run, resume: bool, until: int) -> dict:
     config.logging.progress_bar = False
     # Short runs still checkpoint a few times, so an interrupted protocol loses little.
     config.logging.checkpoint_every = min(config.logging.checkpoint_every, max(1_000, protocol.steps // 5))
+    return config
+
+
+def train_run(protocol: Protocol, run: Run, resume: bool, until: int) -> dict:
+    """Trains one run to step `until` in the folder `run.key` of the working directory (a results folder)."""
     if not resume:
         # Stopped before its first checkpoint: its logs describe steps that no checkpoint holds.
         for name in ("episodes.csv", "updates.csv"):
             (Path(run.key) / name).unlink(missing_ok=True)
-    return train(config, Path(run.key), resume=resume)
+    return train(run_config(protocol, run, until), Path(run.key), resume=resume)
 
 
 def training_unit(protocol: Protocol, root: Path, run: Run) -> Unit:
     """The work unit that trains `run` one segment further, from its last checkpoint when it has one."""
-    # A population trainer (several runs in one process) goes here: one unit for several runs, their folders
-    # its inputs and outputs, and `train_all` submits the population's next unit when it returns.
+    # Populations (rl.train.train_population) switch in here: one unit for several runs at the same start step,
+    # calling train_population([run_config(...) for each], [Path(run.key) for each], resume), their folders its
+    # inputs and outputs; `train_all` then reads a list of summaries and submits the population's next unit.
     start = _start_step(root, run, protocol.steps)
     until = min(protocol.steps, (start // protocol.segment_steps + 1) * protocol.segment_steps)
     resume = start > 0

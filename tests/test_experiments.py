@@ -221,3 +221,15 @@ def test_training_in_segments_equals_training_straight(tiny, tmp_path):
     assert len(segments) >= 2 and "0 of 1 runs finished" in segments[0] and "ETA" in segments[0]
     assert "1 of 1 runs finished" in segments[-1] and segments[-1].endswith("done")
     assert (tmp_path / "results" / RUN / "episodes.csv").read_text() == (out / RUN / "episodes.csv").read_text()
+
+
+def test_interrupted_evaluation_keeps_its_finished_episodes(tiny, tmp_path):
+    protocol, out, _ = tiny
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy)
+    rows = copy / "eval" / "kinematic" / "benchmark2" / "cth_mincurve" / "seed0" / "episodes.json"
+    full = json.loads(rows.read_text())
+    rows.write_text(json.dumps(full[:2]))  # as left by a driver stopped after its first chunk
+    lines = rerun(protocol, copy)
+    assert any(line.endswith(" 1 episodes to run in 1 units") for line in lines)
+    assert json.loads(rows.read_text()) == full
