@@ -32,7 +32,7 @@ from f1tenth_mj.maps import load_map
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.logs import plot_training_curve
-from f1tenth_mj.rl.train import train
+from f1tenth_mj.rl.train import train_population
 from f1tenth_mj.sim2real.transfer import transfer_matrix
 
 BASELINES = {False: "pure_pursuit", True: "follow_the_gap"}
@@ -190,26 +190,40 @@ def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
     return config
 
 
-def train_run(protocol: Protocol, run: Run, resume: bool, until: int) -> dict:
-    """Trains one run to step `until` in the folder `run.key` of the working directory (a results folder)."""
+def train_runs(protocol: Protocol, group: tuple[Run, ...], resume: bool, until: int) -> list[dict]:
+    """Trains runs together as one population to step `until`, each in its folder `run.key` of the working
+    directory (a results folder); their summaries in order."""
     if not resume:
-        # Stopped before its first checkpoint: its logs describe steps that no checkpoint holds.
-        for name in ("episodes.csv", "updates.csv"):
-            (Path(run.key) / name).unlink(missing_ok=True)
-    return train(run_config(protocol, run, until), Path(run.key), resume=resume)
+        # Stopped before a first checkpoint: their logs describe steps that no checkpoint holds.
+        for run in group:
+            for name in ("episodes.csv", "updates.csv"):
+                (Path(run.key) / name).unlink(missing_ok=True)
+    configs = [run_config(protocol, run, until) for run in group]
+    return train_population(configs, [Path(run.key) for run in group], resume=resume)
 
 
-def training_unit(protocol: Protocol, root: Path, run: Run) -> Unit:
-    """The work unit that trains `run` one segment further, from its last checkpoint when it has one."""
-    # Populations (rl.train.train_population) switch in here: one unit for several runs at the same start step,
-    # calling train_population([run_config(...) for each], [Path(run.key) for each], resume), their folders its
-    # inputs and outputs; `train_all` then reads a list of summaries and submits the population's next unit.
-    start = _start_step(root, run, protocol.steps)
+def populations(protocol: Protocol, root: Path, todo: list[Run]) -> list[tuple[Run, ...]]:
+    """The unfinished runs as populations: runs of one simulator at one start step train together (one update
+    call for all), cut into `protocol.workers` populations so that every worker has one."""
+    groups: dict[tuple[str, int], list[Run]] = {}
+    for run in todo:
+        groups.setdefault((run.simulator, _start_step(root, run, protocol.steps)), []).append(run)
+    out = []
+    for members in groups.values():
+        parts = min(protocol.workers, len(members))
+        out.extend(tuple(members[i::parts]) for i in range(parts))
+    return out
+
+
+def training_unit(protocol: Protocol, root: Path, group: tuple[Run, ...]) -> Unit:
+    """The work unit that trains a population of runs (at one start step) one segment further."""
+    start = _start_step(root, group[0], protocol.steps)
     until = min(protocol.steps, (start // protocol.segment_steps + 1) * protocol.segment_steps)
     resume = start > 0
     maps = track_files(protocol.track, root)
-    return Unit(train_run, (protocol, run, resume, until), inputs=(*maps, run.key) if resume else maps,
-                outputs=(run.key,), name=run.key)
+    keys = tuple(run.key for run in group)
+    return Unit(train_runs, (protocol, group, resume, until), inputs=(*maps, *keys) if resume else maps,
+                outputs=keys, name=" + ".join(keys))
 
 
 class Progress:
@@ -243,20 +257,23 @@ def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:
         return finished
     reached = {run.key: _start_step(root, run, protocol.steps) for run in todo}
     progress = Progress("train", sum(protocol.steps - reached[r.key] for r in todo), "steps", log)
-    for run in todo:
-        engine.submit(training_unit(protocol, root, run))
+    for group in populations(protocol, root, todo):
+        engine.submit(training_unit(protocol, root, group))
     finished_runs = len(finished)
-    for unit, summary in engine.finished():
-        run = unit.args[1]
-        if summary["steps"] <= reached[run.key]:
-            raise RuntimeError(f"training {run.key} did not get past step {reached[run.key]}")
-        work, reached[run.key] = min(summary["steps"], protocol.steps) - reached[run.key], summary["steps"]
-        if run_status(root, run, protocol.steps) == "finished":
-            finished_runs += 1
-        else:
-            engine.submit(training_unit(protocol, root, run))
-        progress.update(work, f"{run.key} at step {summary['steps']} of {protocol.steps} "
-                              f"({summary['steps_per_second']} steps/s); {finished_runs} of {len(status)} runs finished")
+    for unit, summaries in engine.finished():
+        group, work = unit.args[1], 0
+        for run, summary in zip(group, summaries):
+            if summary["steps"] <= reached[run.key]:
+                raise RuntimeError(f"training {run.key} did not get past step {reached[run.key]}")
+            work += min(summary["steps"], protocol.steps) - reached[run.key]
+            reached[run.key] = summary["steps"]
+            finished_runs += run_status(root, run, protocol.steps) == "finished"
+        if run_status(root, group[0], protocol.steps) != "finished":
+            engine.submit(training_unit(protocol, root, group))
+        more = f" and {len(group) - 1} more" if len(group) > 1 else ""
+        progress.update(work, f"{group[0].key}{more} at step {summaries[0]['steps']} of {protocol.steps} "
+                           f"({summaries[0]['steps_per_second'] * len(group):.0f} agent-steps/s); "
+                           f"{finished_runs} of {len(status)} runs finished")
     return finished
 
 
