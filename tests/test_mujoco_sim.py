@@ -9,7 +9,7 @@ import pytest
 from f1tenth_mj import scene
 from f1tenth_mj.maps import save_map
 from f1tenth_mj.sim.base import SimConfig
-from f1tenth_mj.sim.mujoco_sim import MujocoCar, MujocoSim
+from f1tenth_mj.sim.mujoco_sim import MAX_STEP_TRAVEL, MujocoCar, MujocoSim
 from f1tenth_mj.track import Track
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -102,17 +102,20 @@ def test_steering_follows_the_rate_limit():
 
 
 @pytest.mark.parametrize("speed", [7.0, 20.0])
-def test_driving_into_a_wall_is_a_crash_not_a_tunnel(speed):
-    car = _car(wall=True, params=VehicleParams(max_speed=speed))
+@pytest.mark.parametrize("phase", [0.0, 0.4, 0.8])
+def test_driving_into_a_wall_is_a_crash_not_a_tunnel(speed, phase):
+    # Starts a fraction of a physics step's travel apart: where the last step before the wall ends varies.
+    car = _car(pose=(phase * MAX_STEP_TRAVEL, 0.0, 0.0), wall=True, params=VehicleParams(max_speed=speed))
+    assert speed * car.model.opt.timestep <= MAX_STEP_TRAVEL + 1e-12
     steps = 0
     while not car.crashed and steps < 600:
         steps += car.step(speed, 0.0, 1)
     assert car.crashed and not car.failed
     # At most a physics step of travel into the wall, then stopped; and still stopped short of its far side
     # with the drive pushing on for half a second.
-    assert car.pose[0] + PARAMS.length / 2 < WALL_X - WALL_THICKNESS / 2 + speed * car.config.physics_dt
+    assert car.pose[0] + PARAMS.length / 2 < WALL_X - WALL_THICKNESS / 2 + speed * car.model.opt.timestep
     for _ in range(50):
-        mujoco.mj_step(car.model, car.data, nstep=5)
+        mujoco.mj_step(car.model, car.data, nstep=round(car.config.control_dt / car.model.opt.timestep))
         assert car.pose[0] + PARAMS.length / 2 < WALL_X + WALL_THICKNESS / 2
     assert car.step(speed, 0.0, 1) == 0  # the episode is over
 

@@ -11,7 +11,7 @@
   -->
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic"/>
+  <option timestep="0.005" integrator="implicitfast" cone="elliptic"/>
 
   <default>
     <default class="f1tenth">
@@ -23,7 +23,10 @@
         <joint axis="0 1 0" armature="0.0001"/>
       </default>
       <default class="drive">
-        <velocity kv="500" gear="0.05" forcerange="-35.5674 35.5674"/>
+        <!-- kv: the car's speed follows the axle servos with a time constant of mass / (2 kv) = 19 ms, nearly
+             four physics steps: a stiffer servo coupled to the chassis through the tyre contacts rings at the
+             physics step (the car's yaw rate chatters and it slides out of corners it holds at finer steps). -->
+        <velocity kv="100" gear="0.05" forcerange="-35.5674 35.5674"/>
       </default>
       <default class="visual">
         <geom group="2" contype="0" conaffinity="0" density="0" material="carbon"/>
@@ -37,11 +40,13 @@
       <default class="collision">
         <geom group="3"/>
         <default class="chassis_collision">
-          <!-- The box is the footprint shrunk by its margin: contacts start at the footprint's edge. A stiff,
-               nearly hard contact (dominating the walls' own parameters through solmix) stops the car within a
-               physics step, so that even at 20 m/s it never reaches the middle of a one-cell-thick wall. -->
+          <!-- The box is the footprint shrunk by its margin: contacts start at the footprint's edge. A nearly
+               hard contact (dominating the walls' own parameters through solmix; its time constant below two
+               physics steps, which MuJoCo raises to exactly two, the stiffest the step allows) stops the car
+               within a few physics steps, so that even at 20 m/s it never reaches the middle of a one-cell-thick
+               wall (a car that fast takes shorter physics steps, see mujoco_sim.MAX_STEP_TRAVEL). -->
           <geom type="box" contype="1" conaffinity="0" margin="0.02" size="0.27 0.135 0.03"
-            solref="0.004 1" solimp="0.99 0.999 0.001 0.5 2" solmix="1000"/>
+            solref="0.002 1" solimp="0.99 0.999 0.001 0.5 2" solmix="1000"/>
         </default>
         <default class="tyre">
           <geom type="sphere" size="0.05" contype="0" conaffinity="0" condim="3" friction="1 0.005 0.0001"/>

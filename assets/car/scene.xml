@@ -23,9 +23,9 @@
 
   <contact>
     <!-- The tyres touch only the floor (friction = VehicleParams.friction). -->
-    <pair name="front_left_tyre_floor" geom1="floor" geom2="front_left_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.005 1"/>
-    <pair name="front_right_tyre_floor" geom1="floor" geom2="front_right_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.005 1"/>
-    <pair name="rear_left_tyre_floor" geom1="floor" geom2="rear_left_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.005 1"/>
-    <pair name="rear_right_tyre_floor" geom1="floor" geom2="rear_right_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.005 1"/>
+    <pair name="front_left_tyre_floor" geom1="floor" geom2="front_left_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.01 1"/>
+    <pair name="front_right_tyre_floor" geom1="floor" geom2="front_right_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.01 1"/>
+    <pair name="rear_left_tyre_floor" geom1="floor" geom2="rear_left_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.01 1"/>
+    <pair name="rear_right_tyre_floor" geom1="floor" geom2="rear_right_tyre" condim="3" friction="1 1 0.005 0.0001 0.0001" solref="0.01 1"/>
   </contact>
 </mujoco>

@@ -25,9 +25,10 @@ ACTUATORS = ("front_left_steering", "front_right_steering", "front_drive", "rear
 CHASSIS_BOTTOM = 0.02
 CHASSIS_TOP = 0.12
 
-# Tyre contact: stiffer than MuJoCo's default (0.02 s) so that the tyres sink only ~0.03 mm and creep little
-# under traction (the wheel surface speed stays the chassis speed); still above 2 physics steps of 0.002 s.
-TYRE_SOLREF = (0.005, 1.0)
+# Tyre contact: stiffer than MuJoCo's default (0.02 s) so that the tyres sink only ~0.1 mm and creep little
+# under traction (the wheel surface speed stays the chassis speed); 2 physics steps of 0.005 s, the stiffest
+# that step allows (a stiffer value would be raised to it by MuJoCo, and finer steps would simulate another tyre).
+TYRE_SOLREF = (0.01, 1.0)
 # Torsional and rolling friction of the tyres: small, so steering at rest and rolling cost nothing.
 TYRE_SPIN_FRICTION = 0.005
 TYRE_ROLL_FRICTION = 0.0001

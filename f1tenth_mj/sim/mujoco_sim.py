@@ -29,6 +29,10 @@ SETTLE_TIME = 0.3
 # Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
 _WALL_REACH_MARGIN = 0.2
 
+# Most travel (m) at max_speed in one physics step: below the contact margin plus half a 0.05 m wall, so that
+# the chassis box is always caught inside a wall's near half (a faster car takes more, shorter steps).
+MAX_STEP_TRAVEL = 0.035
+
 _GRAVITY = 9.81
 
 # Share of an axle's friction limit its motor may use: a margin below the cone, where MuJoCo's contacts slide.
@@ -131,7 +135,9 @@ class MujocoCar:
                  pose=(0.0, 0.0, 0.0), walls: NearbyWalls | None = None):
         self.params = params or VehicleParams()
         self.config = config or SimConfig()
-        scene.option.timestep = self.config.physics_dt
+        self._substeps = max(round(self.config.control_dt / self.config.physics_dt),
+                             math.ceil(self.config.control_dt * self.params.max_speed / MAX_STEP_TRAVEL - 1e-9))
+        scene.option.timestep = self.config.control_dt / self._substeps
         if walls is not None:
             walls.add_proxies(scene)
         car_model.attach_car(scene, self.params, pose, prefix=PREFIX)
@@ -140,7 +146,6 @@ class MujocoCar:
         self._walls = walls
         if walls is not None:
             walls.bind(self.model)
-        self._substeps = round(self.config.control_dt / self.config.physics_dt)
 
         m = self.model
         self._chassis = m.body(f"{PREFIX}chassis").id
@@ -169,7 +174,7 @@ class MujocoCar:
         """The car's qpos at rest on the floor, relative to pose: sunk into the tyre contacts, joints settled."""
         d = self.data
         mujoco.mj_resetData(self.model, d)
-        mujoco.mj_step(self.model, d, nstep=round(SETTLE_TIME / self.config.physics_dt))
+        mujoco.mj_step(self.model, d, nstep=round(SETTLE_TIME / self.model.opt.timestep))
         if d.warning.number.any():
             raise RuntimeError("the car did not come to rest on the floor: its model is unstable")
         rest = d.qpos.copy()
