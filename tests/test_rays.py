@@ -97,17 +97,26 @@ def test_matches_mujoco_on_a_real_track_with_obstacles(porto, num_beams, fov):
     assert checked >= 4
 
 
-@pytest.mark.parametrize("num_beams", [21, 200])
+@pytest.mark.parametrize("num_beams", [10, 21, 200])
 def test_batched_scan_equals_single_scans(porto, num_beams):
+    # A single scan of a few beams is MuJoCo's (mj_multiRay), a batch numpy's: the same to rounding, with the
+    # obstacles where data has them now, and 0 from a pose inside an obstacle.
     track, model, data = porto
-    scene.set_obstacles(model, data, np.zeros((0, 3)))
-    mujoco.mj_forward(model, data)
     caster = RayCaster(model, SimConfig(num_beams=num_beams, fov=1.5 * np.pi))
     s = np.linspace(0, track.length, 17, endpoint=False)
     poses = np.column_stack([track.centerline.point_at(s), track.centerline.heading_at(s) + 0.3])
-    batch = caster.scan_batch(data, poses)
-    np.testing.assert_allclose(batch, [caster.scan(data, p) for p in poses], rtol=0, atol=1e-12)
-    assert np.all(batch > 0) and np.any(batch < 4.0)
+    scans = []
+    for obstacles in (np.zeros((0, 3)), np.column_stack([track.centerline.point_at(s[[2, 9]] + 1.0), [0.4, 1.0]])):
+        scene.set_obstacles(model, data, obstacles)
+        mujoco.mj_forward(model, data)
+        inside = np.vstack([poses, [[*obstacles[0, :2], 0.0]]]) if len(obstacles) else poses
+        batch = caster.scan_batch(data, inside)
+        np.testing.assert_allclose(batch, [caster.scan(data, p) for p in inside], rtol=0, atol=1e-12)
+        assert np.all(batch[:len(poses)] > 0) and np.any(batch < 4.0)
+        scans.append(batch)
+    # The obstacles 1 m ahead of poses 2 and 9 are seen, from inside one every beam reads 0.
+    assert np.all(scans[1][-1] == 0.0)
+    assert np.all(scans[1][[2, 9]].min(axis=1) < scans[0][[2, 9]].min(axis=1))
 
 
 def _overlap(box_pose, half, car_pose, car_half=(0.29, 0.155)):

@@ -36,6 +36,9 @@ SPARSE_BEAMS = 64
 # Cell size (m) and direction sectors of the cell lists of sparse scans.
 _SPARSE_CELL = 0.5
 _SECTORS = 32
+# Cell size (m) of the grid telling a single sparse scan whether its origin may lie inside a box: fine, so that
+# only poses within a few centimetres of a wall take the numpy cast.
+_INSIDE_CELL = 0.1
 
 # Beams within this angle of a side's end count as meeting it (a beam through a corner meets both sides).
 _ANGLE_EPS = 1e-9
@@ -148,12 +151,12 @@ class Boxes:
         fixed = (model.body_weldid[body] == 0) & (model.body_mocapid[body] == -1)
         self.height = height
         self._model = model
-        self._moving_ids = ids[~fixed]
+        self.moving_ids = ids[~fixed]
         self._moving_key = None
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
         self.fixed = self._planar(data, ids[fixed])
-        self.moving = self._planar(data, self._moving_ids)
+        self.moving = self._planar(data, self.moving_ids)
         self._indexes: list[_CellIndex] = []
         self._pack()
 
@@ -193,14 +196,16 @@ class Boxes:
         moving = np.arange(len(self.fixed) + 1, len(self.packed))
         return np.concatenate([table, np.broadcast_to(moving, (len(table), len(moving)))], axis=1)
 
-    def refresh(self, data: mujoco.MjData) -> None:
-        """Re-read the moving boxes from data, if they moved."""
-        ids = self._moving_ids
+    def refresh(self, data: mujoco.MjData) -> bool:
+        """Re-read the moving boxes from data, if they moved; whether they did."""
+        ids = self.moving_ids
         key = np.concatenate([data.geom_xpos[ids].ravel(), data.geom_xmat[ids].ravel()])
-        if self._moving_key is None or not np.array_equal(key, self._moving_key):
-            self.moving = self._planar(data, ids)
-            self._moving_key = key
-            self._pack()
+        if self._moving_key is not None and np.array_equal(key, self._moving_key):
+            return False
+        self.moving = self._planar(data, ids)
+        self._moving_key = key
+        self._pack()
+        return True
 
     def clear(self, index: _CellIndex, x: float, y: float, reach: float) -> bool:
         """Whether no box comes within reach of the point (x, y), reach at most the index's: a cheap test on floats."""
@@ -334,16 +339,34 @@ def _geom_name(model: mujoco.MjModel, geom: int) -> str:
 
 
 class RayCaster:
-    """The range finder of SimConfig (beam count, field of view, range) against the walls and obstacles of a model."""
+    """The range finder of SimConfig (beam count, field of view, range) against the walls and obstacles of a model.
+
+    A scan of a few beams from one pose goes to MuJoCo's `mj_multiRay` (the same distances to rounding, a few
+    times faster than numpy for so few rays), unless the pose lies within a box or near one, where MuJoCo would
+    report the way out and the beam must read 0: there, and for many poses or beams, the numpy casts of Boxes.
+    """
 
     def __init__(self, model: mujoco.MjModel, config: SimConfig, height: float = RAY_HEIGHT):
         self.config = config
         self.beam_angles = config.beam_angles
         self.boxes = Boxes(model, height=height)
+        self._model = model
         # A few beams are cast one by one against the boxes of their cell and direction; a dense fan side by side.
-        if config.num_beams <= SPARSE_BEAMS:
+        self._sparse = config.num_beams <= SPARSE_BEAMS
+        if self._sparse:
             self._index = self.boxes.index(config.max_range, cell_size=_SPARSE_CELL, sectors=_SECTORS)
             self._cast = self.boxes.cast_beams
+            self._near = self.boxes.index(0.0, cell_size=_INSIDE_CELL)
+            # MuJoCo's rays read the poses of an MjData: the caster keeps its own, its mocap bodies (obstacles)
+            # following each scan's data when they move.
+            self._data = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, self._data)
+            self._origin = np.array([0.0, 0.0, height])
+            self._directions = np.zeros((config.num_beams, 3))
+            self._geoms = np.zeros(config.num_beams, dtype=np.int32)
+            self._distances = np.zeros(config.num_beams)
+            self._groups = np.zeros(6, dtype=np.uint8)
+            self._groups[[WALL_GROUP, OBSTACLE_GROUP]] = 1
         else:
             self._index = self.boxes.index(config.max_range)
             self._cast = self.boxes.cast
@@ -357,5 +380,24 @@ class RayCaster:
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must have shape (B, 3), got {poses.shape}")
-        self.boxes.refresh(data)
+        if self.boxes.refresh(data) and self._sparse:
+            self._data.qpos[:] = data.qpos
+            self._data.mocap_pos[:] = data.mocap_pos
+            self._data.mocap_quat[:] = data.mocap_quat
+            mujoco.mj_kinematics(self._model, self._data)
+        if self._sparse and len(poses) == 1:
+            x, y, yaw = (float(v) for v in poses[0])
+            if self.boxes.clear(self._near, x, y, 0.0):
+                return self._multi_ray(x, y, yaw)[None]
         return self._cast(self._index, poses, self.beam_angles, self.config.max_range)
+
+    def _multi_ray(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Ranges (num_beams,) from (x, y, yaw) by mj_multiRay, the origin outside every box."""
+        angles = yaw + self.beam_angles
+        self._directions[:, 0] = np.cos(angles)
+        self._directions[:, 1] = np.sin(angles)
+        self._origin[:2] = x, y
+        max_range = self.config.max_range
+        mujoco.mj_multiRay(self._model, self._data, self._origin, self._directions.ravel(), self._groups, 1, -1,
+                           self._geoms, self._distances, None, len(angles), max_range)
+        return np.where((self._geoms < 0) | (self._distances > max_range), max_range, self._distances)
