@@ -70,7 +70,6 @@ class _CellIndex:
         self.origin = lo
         self.shape = tuple(np.maximum(np.ceil((hi - lo) / cell_size).astype(int), 1))
         self._last = np.array(self.shape) - 1
-        self._strides = np.array([self.shape[1], 1])
         rows, ids = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
         # Box by box over the block of cells its reach covers: far fewer pairs than all cells with all boxes.
         for i, box in enumerate(boxes):
@@ -97,8 +96,8 @@ class _CellIndex:
 
     def cells(self, xy: np.ndarray) -> np.ndarray:
         """Cell numbers (B,) of points (B, 2); points off the grid get a border cell (no box in reach)."""
-        cells = np.minimum(np.maximum((xy - self.origin) // self.cell_size, 0), self._last).astype(np.int64)
-        return cells @ self._strides
+        cells = np.clip((xy - self.origin) // self.cell_size, 0, self._last)
+        return (cells[:, 0] * self.shape[1] + cells[:, 1]).astype(np.int64)
 
 
 _CORNERS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
@@ -187,6 +186,8 @@ class Boxes:
         # Row len(fixed) is the padding of the cell tables: far away, so that it faces nothing and meets nothing.
         pad = np.array([[1e9, 1e9, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.packed = np.concatenate([self.fixed, pad, self.moving])
+        # The same rows as columns (9, M): gathering boxes for many pairs then reads each quantity contiguously.
+        self._columns = np.ascontiguousarray(self.packed.T)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
         for index in self._indexes:
             index.rows = self._with_moving(index.table)
@@ -276,30 +277,29 @@ class Boxes:
         theta = (poses[:, 2:3] + beam_angles).ravel()
         sector = np.minimum(np.mod(theta, 2 * np.pi) * (index.sectors / (2 * np.pi)), index.sectors - 1).astype(np.int64)
         row = np.repeat(index.cells(poses[:, :2]) * index.sectors, n_beams) + sector
-        count = index.count[row]
-        ray = np.repeat(np.arange(len(row)), count)
-        box_id = index.flat[np.arange(len(ray)) - np.repeat(np.cumsum(count) - count - index.start[row], count)]
-        moving = np.arange(len(self.fixed) + 1, len(self.packed))
-        if len(moving):
-            ray = np.concatenate([ray, np.repeat(np.arange(len(row)), len(moving))])
-            box_id = np.concatenate([box_id, np.tile(moving, len(row))])
-        box = self.packed[box_id]
-        rel = poses[ray // n_beams, :2] - box[:, :2]
-        # Ray origin and direction in each box's coordinates.
-        origin = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
-        cos, sin = np.cos(theta)[ray, None], np.sin(theta)[ray, None]
-        direction = cos * box[:, 2:4] + sin * box[:, 4:6]
+        ray, box_id, n_listed = self._pairs(index, row)
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = self._columns[:, box_id]
+        x, y = (np.repeat(poses[:, k], n_beams)[ray] for k in (0, 1))
+        dx, dy = x - cx, y - cy
+        cos, sin = np.cos(theta)[ray], np.sin(theta)[ray]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / direction
-            low = (-box[:, 6:8] - origin) * inverse
-            high = (box[:, 6:8] - origin) * inverse
+            # Ray origin and inverse direction in each box's coordinates, and the slabs' entry and exit distances.
+            ox, oy = dx * c0 + dy * s0, dx * c1 + dy * s1
+            ix, iy = 1.0 / (cos * c0 + sin * s0), 1.0 / (cos * c1 + sin * s1)
+            low_x, high_x = (-hx - ox) * ix, (hx - ox) * ix
+            low_y, high_y = (-hy - oy) * iy, (hy - oy) * iy
         # fmin/fmax drop the NaN of a ray running exactly along a face (0 * inf): that slab then does not limit it.
-        near, far = np.fmin(low, high), np.fmax(low, high)
-        enter = np.fmax(near[:, 0], near[:, 1])
-        leave = np.fmin(far[:, 0], far[:, 1])
+        enter = np.fmax(np.fmin(low_x, high_x), np.fmin(low_y, high_y))
+        leave = np.fmin(np.fmax(low_x, high_x), np.fmax(low_y, high_y))
+        distance = np.where((enter <= leave) & (leave >= 0), np.maximum(enter, 0.0), max_range)
         ranges = np.full(len(row), max_range)
-        hit = (enter <= leave) & (leave >= 0)
-        np.minimum.at(ranges, ray[hit], np.maximum(enter[hit], 0.0))
+        # The listed pairs come in runs per ray: a reduction per run; the moving ones form a (rays, moving) block.
+        if n_listed:
+            first = np.flatnonzero(np.concatenate([[True], ray[1:n_listed] != ray[:n_listed - 1]]))
+            listed = ray[first]
+            ranges[listed] = np.minimum(np.minimum.reduceat(distance[:n_listed], first), max_range)
+        if len(distance) > n_listed:
+            ranges = np.minimum(ranges, distance[n_listed:].reshape(len(row), -1).min(axis=1))
         return ranges.reshape(n_cars, n_beams)
 
     def overlaps(self, index: _CellIndex, poses: np.ndarray, half: tuple[float, float]) -> np.ndarray:
@@ -307,30 +307,42 @@ class Boxes:
 
         index must reach the rectangle's circumradius. Separating axis test on the four side directions.
         """
-        rows = index.rows[index.cells(poses[:, :2])]
-        n_cand = rows.shape[1]
-        box = self.packed[rows.ravel()]
-        rel = (box.reshape(len(poses), n_cand, -1)[..., :2] - poses[:, None, :2]).reshape(-1, 2)
+        car, box_id, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = self._columns[:, box_id]
+        rx, ry = cx - poses[car, 0], cy - poses[car, 1]
         # Boxes beyond the sum of the circumradii cannot touch: often none is that close, and the test ends here.
-        near = np.einsum("ij,ij->i", rel, rel) <= (math.hypot(*half) + np.hypot(box[:, 6], box[:, 7])) ** 2
-        if not near.any():
-            return np.zeros(len(poses), dtype=bool)
-        cos_c, sin_c = np.repeat(np.cos(poses[:, 2]), n_cand), np.repeat(np.sin(poses[:, 2]), n_cand)
-        in_car = np.abs([rel[:, 0] * cos_c + rel[:, 1] * sin_c, rel[:, 1] * cos_c - rel[:, 0] * sin_c])
-        in_box = np.abs(rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]).T
+        near = np.flatnonzero(rx * rx + ry * ry <= (math.hypot(*half) + np.hypot(hx, hy)) ** 2)
+        overlapping = np.zeros(len(poses), dtype=bool)
+        if not len(near):
+            return overlapping
+        car, rx, ry, c0, c1, s0, s1, hx, hy = (v[near] for v in (car, rx, ry, c0, c1, s0, s1, hx, hy))
+        cos_c, sin_c = np.cos(poses[car, 2]), np.sin(poses[car, 2])
+        in_car_x, in_car_y = np.abs(rx * cos_c + ry * sin_c), np.abs(ry * cos_c - rx * sin_c)
+        in_box_x, in_box_y = np.abs(rx * c0 + ry * s0), np.abs(rx * c1 + ry * s1)
         # Cosine and sine of the box's yaw relative to the car's.
-        c = np.abs(box[:, 5] * cos_c + box[:, 4] * sin_c)
-        s = np.abs(box[:, 4] * cos_c - box[:, 5] * sin_c)
+        c = np.abs(s1 * cos_c + s0 * sin_c)
+        s = np.abs(s0 * cos_c - s1 * sin_c)
         a, b = half
-        hx, hy = box[:, 6], box[:, 7]
         apart = (
-            ~near
-            | (in_car[0] > a + hx * c + hy * s)
-            | (in_car[1] > b + hx * s + hy * c)
-            | (in_box[0] > hx + a * c + b * s)
-            | (in_box[1] > hy + a * s + b * c)
+            (in_car_x > a + hx * c + hy * s)
+            | (in_car_y > b + hx * s + hy * c)
+            | (in_box_x > hx + a * c + b * s)
+            | (in_box_y > hy + a * s + b * c)
         )
-        return ~apart.reshape(len(poses), n_cand).all(axis=1)
+        overlapping[car[~apart]] = True
+        return overlapping
+
+    def _pairs(self, index: _CellIndex, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """(owner, box) pairs of the boxes index lists for rows (R,) of its cells (sorted by owner), then of every
+        moving box with every row; and the number of listed pairs."""
+        count = index.count[rows]
+        owner = np.repeat(np.arange(len(rows)), count)
+        box_id = index.flat[np.arange(len(owner)) - np.repeat(np.cumsum(count) - count - index.start[rows], count)]
+        moving = np.arange(len(self.fixed) + 1, len(self.packed))
+        if len(moving):
+            owner = np.concatenate([owner, np.repeat(np.arange(len(rows)), len(moving))])
+            box_id = np.concatenate([box_id, np.tile(moving, len(rows))])
+        return owner, box_id, int(count.sum())
 
 
 def _geom_name(model: mujoco.MjModel, geom: int) -> str:
