@@ -60,7 +60,6 @@ class _CellIndex:
         """boxes: packed rows (M, 9) as in Boxes."""
         self.cell_size = cell_size
         self.sectors = sectors
-        self.rows = None  # the padded table with the moving boxes appended, kept by Boxes
         radius = np.hypot(boxes[:, 6], boxes[:, 7])
         if len(boxes):
             lo = boxes[:, :2].min(axis=0) - radius.max() - reach
@@ -156,7 +155,6 @@ class Boxes:
         mujoco.mj_kinematics(model, data)
         self.fixed = self._planar(data, ids[fixed])
         self.moving = self._planar(data, self.moving_ids)
-        self._indexes: list[_CellIndex] = []
         self._pack()
 
     def _planar(self, data: mujoco.MjData, ids: np.ndarray) -> np.ndarray:
@@ -175,27 +173,16 @@ class Boxes:
         return np.column_stack([pos[cut, :2], cos, -sin, sin, cos, size[cut, :2], yaw])
 
     def index(self, reach: float, cell_size: float = 1.0, sectors: int = 1) -> _CellIndex:
-        """A grid listing, per cell (and direction sector), the fixed boxes within reach and all moving ones."""
-        index = _CellIndex(self.fixed, reach, cell_size, sectors)
-        if index.table is not None:
-            self._indexes.append(index)
-            index.rows = self._with_moving(index.table)
-        return index
+        """A grid listing, per cell (and direction sector), the fixed boxes within reach; the casts add the moving ones."""
+        return _CellIndex(self.fixed, reach, cell_size, sectors)
 
     def _pack(self) -> None:
-        # Row len(fixed) is the padding of the cell tables: far away, so that it faces nothing and meets nothing.
+        # Row len(fixed) stands for the padding of the cell tables (index.table): far away, it meets nothing.
         pad = np.array([[1e9, 1e9, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.packed = np.concatenate([self.fixed, pad, self.moving])
         # The same rows as columns (9, M): gathering boxes for many pairs then reads each quantity contiguously.
         self._columns = np.ascontiguousarray(self.packed.T)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
-        for index in self._indexes:
-            index.rows = self._with_moving(index.table)
-
-    def _with_moving(self, table: np.ndarray) -> np.ndarray:
-        """A cell table (cells, C) of fixed-box rows, with the rows of every moving box appended to each cell."""
-        moving = np.arange(len(self.fixed) + 1, len(self.packed))
-        return np.concatenate([table, np.broadcast_to(moving, (len(table), len(moving)))], axis=1)
 
     def refresh(self, data: mujoco.MjData) -> bool:
         """Re-read the moving boxes from data, if they moved; whether they did."""
@@ -226,21 +213,20 @@ class Boxes:
         n_cars, n_beams = len(poses), len(beam_angles)
         step = (beam_angles[-1] - beam_angles[0]) / (n_beams - 1) if n_beams > 1 else 2 * np.pi
         first = poses[:, 2] + beam_angles[0]
-        rows = index.rows[index.cells(poses[:, :2])]
-        n_cand = rows.shape[1]
-        box = self.packed[rows.ravel()]
-        rel = (poses[:, None, :2] - box.reshape(n_cars, n_cand, -1)[..., :2]).reshape(-1, 2)
-        local = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
+        owner, box_id, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, half_x, half_y, box_yaw = self._columns[:, box_id]
+        dx, dy = poses[owner, 0] - cx, poses[owner, 1] - cy
+        local = np.column_stack([dx * c0 + dy * s0, dx * c1 + dy * s1])
         # Distance from the origin to the line of the x side and of the y side that face it (if positive).
-        dist = np.abs(local) - box[:, 6:8]
+        dist = np.abs(local) - np.column_stack([half_x, half_y])
         ranges = np.full(n_cars * n_beams, max_range)
         pair, kind = np.nonzero((dist > 0) & (dist < max_range))
         if len(pair):
-            car = pair // n_cand
+            car = owner[pair]
             d = dist[pair, kind]
             ox, oy = local[pair].T
             sign = np.sign(local[pair, kind])
-            hx, hy, yaw = box[pair, 6:9].T
+            hx, hy, yaw = half_x[pair], half_y[pair], box_yaw[pair]
             # Ends of a side in counter-clockwise order as seen from outside: x side sign*(hx, hy) -> sign*(hx, -hy),
             # y side sign*(-hx, hy) -> sign*(hx, hy).
             flip = 1 - 2 * kind
@@ -261,8 +247,7 @@ class Boxes:
             beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - offset, counts)
             np.minimum.at(ranges, beam, d[side] / np.cos(base[side] + beam * step))
         ranges = ranges.reshape(n_cars, n_beams)
-        inside = (np.maximum(dist[:, 0], dist[:, 1]) < 0).reshape(n_cars, n_cand).any(axis=1)
-        ranges[inside] = 0.0
+        ranges[owner[np.maximum(dist[:, 0], dist[:, 1]) < 0]] = 0.0
         return ranges
 
 
