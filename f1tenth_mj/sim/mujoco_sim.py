@@ -161,6 +161,14 @@ class MujocoCar:
         self._kv = float(m.actuator_gainprm[first + 2, 0] + m.actuator_gainprm[first + 3, 0])
         self._gain, self._bias, self._force = m.actuator_gainprm, m.actuator_biasprm, m.actuator_forcerange
         self._contacts = m.sensor_adr[m.sensor(f"{PREFIX}chassis_contacts").id]
+        p = self.params
+        self._load_terms = (p.mass, p.mass * _GRAVITY, _GRAVITY * p.lr, p.cg_height, p.wheelbase, _TRACTION * p.friction)
+        # Views into the state that the control loop reads every step.
+        d = self.data
+        self._position = d.qpos[self._root_qpos:self._root_qpos + 2]
+        self._axes = d.xmat[self._chassis]
+        self._linear_velocity = d.qvel[self._root_qvel:self._root_qvel + 3]
+        self._contact = d.sensordata[self._contacts:self._contacts + 1]
 
         self.crash_test = self._touching
         """What counts as a crash after a control step: the chassis touching a wall or an obstacle (replaceable)."""
@@ -220,39 +228,45 @@ class MujocoCar:
         p, dt = self.params, self.config.control_dt
         speed_ref = min(max(speed_ref, -p.max_speed), p.max_speed)
         steering_ref = min(max(steering_ref, -p.max_steering), p.max_steering)
-        m, d, ctrl, root, walls = self.model, self.data, self.data.ctrl, self._root_qpos, self._walls
-        band = _SETPOINT_BAND * max(p.max_accel, p.max_decel) * dt
+        # The loop runs once per control step: plain floats, and views into the MuJoCo state read with tolist(),
+        # cost a fraction of numpy scalars.
+        m, d, ctrl, walls, substeps = self.model, self.data, self.data.ctrl, self._walls, self._substeps
+        position, axes, velocity, crash_test = self._position, self._axes, self._linear_velocity, self.crash_test
+        left_ctrl, right_ctrl, front_ctrl, rear_ctrl = range(self._ctrl.start, self._ctrl.stop)
+        speed_gain, max_accel, max_decel = p.speed_gain, p.max_accel, p.max_decel
+        steering_gain, max_rate, max_steering = p.steering_gain, p.max_steering_rate, p.max_steering
+        band = _SETPOINT_BAND * max(max_accel, max_decel) * dt
+        setpoint, steering = self._speed, self._steering
         for i in range(n_steps):
             if walls is not None:
-                walls.update(m, d, float(d.qpos[root]), float(d.qpos[root + 1]))
-            accel = min(max(p.speed_gain * (speed_ref - self._speed), -p.max_decel), p.max_accel)
-            # Anti-windup: the setpoint stays within `band` of the chassis speed, so that wheels the friction
-            # cannot follow are not driven ever further from it.
-            speed = self._longitudinal_speed()
-            setpoint = min(max(self._speed + accel * dt, speed - band), speed + band)
-            self._share_drive((setpoint - self._speed) / dt)
-            self._speed = setpoint
-            rate = p.steering_gain * (steering_ref - self._steering)
-            rate = min(max(rate, -p.max_steering_rate), p.max_steering_rate)
-            self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
-            left, right = car_model.ackermann_angles(self._steering, p)
-            ctrl[self._ctrl] = left, right, self._speed * car_model.front_axle_speed_ratio(self._steering), self._speed
+                walls.update(m, d, *position.tolist())
+            accel = min(max(speed_gain * (speed_ref - setpoint), -max_decel), max_accel)
+            # Anti-windup: the setpoint stays within `band` of the chassis speed (the body x axis dotted with
+            # the velocity), so that wheels the friction cannot follow are not driven ever further from it.
+            xx, _, _, xy, _, _, xz, _, _ = axes.tolist()
+            vx, vy, vz = velocity.tolist()
+            speed = xx * vx + xy * vy + xz * vz
+            new_setpoint = min(max(setpoint + accel * dt, speed - band), speed + band)
+            self._share_drive((new_setpoint - setpoint) / dt)
+            setpoint = new_setpoint
+            rate = min(max(steering_gain * (steering_ref - steering), -max_rate), max_rate)
+            steering = min(max(steering + rate * dt, -max_steering), max_steering)
+            ctrl[left_ctrl], ctrl[right_ctrl] = car_model.ackermann_angles(steering, p)
+            ctrl[front_ctrl] = setpoint * car_model.front_axle_speed_ratio(steering)
+            ctrl[rear_ctrl] = setpoint
             time = d.time
-            mujoco.mj_step(m, d, nstep=self._substeps)
+            mujoco.mj_step(m, d, nstep=substeps)
             # MuJoCo resets a diverging state (time restarts from 0); other warnings are checked below.
             if d.time < time:
+                self._speed, self._steering = setpoint, steering
                 self.failed = True
                 return i + 1
-            if self.crash_test():
+            if crash_test():
                 self.crashed = True
                 break
+        self._speed, self._steering = setpoint, steering
         self.failed = self._diverged()
         return i + 1
-
-    def _longitudinal_speed(self) -> float:
-        """Speed of the chassis along its heading (m/s), cheaply: the body x axis dotted with the velocity."""
-        xmat, qvel, dof = self.data.xmat[self._chassis], self.data.qvel, self._root_qvel
-        return float(xmat[0] * qvel[dof] + xmat[3] * qvel[dof + 1] + xmat[6] * qvel[dof + 2])
 
     def _share_drive(self, accel: float) -> None:
         """Split the drive between the axles by their load under accel, each within what its tyres can take.
@@ -262,18 +276,21 @@ class MujocoCar:
         axle is its share of the weight (after the load transfer of accel) and its force at most friction
         times its load. Beyond the friction limit the car still slides sideways, as it should.
         """
-        p = self.params
-        weight = p.mass * _GRAVITY
-        front = min(max(p.mass * (_GRAVITY * p.lr - accel * p.cg_height) / p.wheelbase, 0.0), weight)
-        for actuator, load in zip(self._drive, (front, weight - front)):
-            kv = self._kv * load / weight
-            self._gain[actuator, 0] = kv
-            self._bias[actuator, 2] = -kv
-            self._force[actuator] = -_TRACTION * p.friction * load, _TRACTION * p.friction * load
+        mass, weight, front_moment, cg_height, wheelbase, grip = self._load_terms
+        front = min(max(mass * (front_moment - accel * cg_height) / wheelbase, 0.0), weight)
+        rear = weight - front
+        front_drive, rear_drive = self._drive
+        gain, bias, force, kv = self._gain, self._bias, self._force, self._kv
+        gain[front_drive, 0] = kv * front / weight
+        gain[rear_drive, 0] = kv * rear / weight
+        bias[front_drive, 2] = -gain[front_drive, 0]
+        bias[rear_drive, 2] = -gain[rear_drive, 0]
+        force[front_drive] = -grip * front, grip * front
+        force[rear_drive] = -grip * rear, grip * rear
 
     def _touching(self) -> bool:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
-        return bool(self.data.sensordata[self._contacts] > 0)
+        return bool(self._contact[0] > 0)
 
     def _diverged(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
@@ -366,15 +383,20 @@ class MujocoSim(Simulator):
             self.grid.set_obstacles(obstacles)
         mujoco.mj_kinematics(self.scene_model, self.scene_data)
         self.car.forward()
-        self.laps.reset(self._project(self.car.pose).s, time=0.0)
-        self._state = self._observe()
+        pose = self.car.pose
+        projection = self._project(pose)
+        self.laps.reset(projection.s, time=0.0)
+        self._state = self._observe(pose, projection)
         return self._state
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
         """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
-        if self.car.step(speed_ref, steering_ref, n_steps) and not self.car.failed:
-            self.laps.update(self._project(self.car.pose).s, self.data.time)
-        self._state = self._observe()
+        stepped = self.car.step(speed_ref, steering_ref, n_steps)
+        pose = self.car.pose
+        projection = self._project(pose)
+        if stepped and not self.car.failed:
+            self.laps.update(projection.s, self.data.time)
+        self._state = self._observe(pose, projection)
         return self._state
 
     @property
@@ -392,12 +414,10 @@ class MujocoSim(Simulator):
             return self.grid.march(pose, config.beam_angles, config.max_range, config.march_steps)[0]
         return self.rays.scan(self.scene_data, pose)
 
-    def _observe(self) -> SimState:
-        """The SimState of the current MuJoCo state."""
+    def _observe(self, pose: np.ndarray, projection) -> SimState:
+        """The SimState of the current MuJoCo state, whose car pose and its projection are given."""
         car = self.car
-        pose = car.pose
         speed, lateral, yaw_rate = car.velocity
-        projection = self._project(pose)
         slip = math.atan2(lateral, speed) if math.hypot(speed, lateral) > _MIN_SLIP_SPEED else 0.0
         return SimState(
             time=float(self.data.time),
