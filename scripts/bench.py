@@ -5,9 +5,11 @@ with the paper's 10 beams read at the planner rate (10 Hz), and with a 1080-beam
 scanning at 40 Hz; the batched kinematic model drives 1024 cars at once with 10 beams (the same pursuit,
 vectorised). A car that crashes is put back at the start. Real-time factors are measured on the wall
 clock, and also on this process's CPU time (`*_cpu` keys), which a machine busy with other work inflates
-less. The last line printed is a JSON summary.
+less; beside each figure, the machine's 1-minute load average when it was measured (`loads`). The last
+line printed is a JSON summary; --readme also saves it (results/speed/simulators.json) and writes the
+README's speed table from the saved summaries (f1tenth_mj/speed_table.py).
 
-    python scripts/bench.py [--track NAME_OR_YAML] [--seconds 20] [--cars 1024]
+    python scripts/bench.py [--track NAME_OR_YAML] [--seconds 20] [--cars 1024] [--readme README.md]
 """
 
 from __future__ import annotations
@@ -19,7 +21,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import datetime  # noqa: E402
 import json  # noqa: E402
+import shlex  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -29,9 +34,11 @@ from f1tenth_mj.assets import builtin_tracks  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.plan.raceline import Raceline  # noqa: E402
 from f1tenth_mj.planners.pure_pursuit import LOOKAHEAD, PurePursuit  # noqa: E402
+from f1tenth_mj.readme import replace_block  # noqa: E402
 from f1tenth_mj.sim import make_simulator  # noqa: E402
 from f1tenth_mj.sim.base import SimConfig  # noqa: E402
 from f1tenth_mj.sim.kinematic import BatchedKinematic  # noqa: E402
+from f1tenth_mj.speed_table import load_summaries, save_summary, speed_table  # noqa: E402
 from f1tenth_mj.track import load_track  # noqa: E402
 from f1tenth_mj.vehicle import VehicleParams  # noqa: E402
 
@@ -116,19 +123,27 @@ def main():
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per measurement")
     parser.add_argument("--cars", type=int, default=1024, help="cars of the batched kinematic model")
     parser.add_argument("--simulators", nargs="+", default=["mujoco", "kinematic"], help="simulators to measure")
+    parser.add_argument("--readme", type=Path, default=None,
+                        help="save the summary in results/speed/ and write the speed table into this Markdown file")
     args = parser.parse_args()
     if args.seconds <= 0 or args.cars < 1:
         parser.error(f"--seconds must be positive and --cars at least 1, got {args.seconds} and {args.cars}")
+    if args.readme is not None and not args.readme.is_file():
+        parser.error(f"--readme {args.readme} is not a file")
 
     name = args.track or (builtin_tracks()[0] if builtin_tracks() else str(PORTO))
     track = load_track(name)
     print(f"track {track.name}: {track.length:.1f} m, {args.seconds:g} simulated s per measurement")
-    summary = {"track": track.name, "load_average": round(os.getloadavg()[0], 2)}
+    loads = {}
+    summary = {"benchmark": "simulators", "track": track.name, "load_average": round(os.getloadavg()[0], 2),
+               "loads": loads, "cpus": os.cpu_count(), "cars": args.cars, "command": shlex.join(["python", "scripts/bench.py", *sys.argv[1:]]),
+               "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
     paper_steps = (paper_config().planner_every,)
     lidar_steps = LIDAR_STEPS * (paper_config().planner_every // sum(LIDAR_STEPS))
     for sim in args.simulators:
         for key, config, steps, label in ((f"{sim}_rtf_10", paper_config(), paper_steps, "10 beams at 10 Hz"),
                                           (f"{sim}_rtf_1080", lidar_config(), lidar_steps, "1080 beams at 40 Hz")):
+            loads[key] = round(os.getloadavg()[0], 2)
             try:
                 result = single_rtf(sim, track, config, args.seconds, steps)
             except Exception as error:  # a simulator still being written must not hide the others' numbers
@@ -136,15 +151,21 @@ def main():
                 summary[key] = None
                 continue
             print(f"{sim:10s} {label:22s} RTF {result['rtf']:8.1f} (CPU {result['rtf_cpu']:8.1f})  "
-                  f"{result['simulated_s']:.1f} s in {result['wall_s']:.2f} s, {result['crashes']} crashes")
+                  f"{result['simulated_s']:.1f} s in {result['wall_s']:.2f} s, {result['crashes']} crashes, "
+                  f"load {loads[key]:.2f}")
             summary[key] = round(result["rtf"], 1)
             summary[f"{key}_cpu"] = round(result["rtf_cpu"], 1)
     if "kinematic" in args.simulators:
+        loads["kinematic_batched_rtf_10"] = round(os.getloadavg()[0], 2)
         result = batched_rtf(track, args.cars, args.seconds)
         print(f"kinematic  batched x{args.cars:<5d} 10 beams RTF {result['rtf']:8.0f} (CPU {result['rtf_cpu']:8.0f})  "
-              f"{result['simulated_s']:.0f} car-s in {result['wall_s']:.2f} s, {result['crashes']} crashes")
+              f"{result['simulated_s']:.0f} car-s in {result['wall_s']:.2f} s, {result['crashes']} crashes, "
+              f"load {loads['kinematic_batched_rtf_10']:.2f}")
         summary["kinematic_batched_rtf_10"] = round(result["rtf"])
         summary["kinematic_batched_rtf_10_cpu"] = round(result["rtf_cpu"])
+    if args.readme is not None:
+        print(f"saved {save_summary(summary)}")
+        replace_block(args.readme, "bench", speed_table(load_summaries()))
     print(json.dumps(summary))
 
 
