@@ -190,11 +190,13 @@ class BatchedKinematic:
                 break
             # Every car is stepped (whole arrays beat gathering the live ones); only the live ones keep the result.
             new = np.column_stack(kinematic_step(*self._x.T, speed_ref, steering_ref, self.params, dt))
-            self._x = np.where(live[:, None], new, self._x)
-            self._time += np.where(live, dt, 0.0)
+            everyone = live.all()
+            self._x = new if everyone else np.where(live[:, None], new, self._x)
+            self._time += dt if everyone else np.where(live, dt, 0.0)
             finite = np.isfinite(new).all(axis=1)
             self._failed |= live & ~finite
-            self._crashed |= live & finite & self._overlapping(np.where(finite[:, None], new[:, :3], 0.0))
+            poses = new[:, :3] if finite.all() else np.where(finite[:, None], new[:, :3], 0.0)
+            self._crashed |= live & finite & self._overlapping(poses)
 
     def _step_one(self, speed_ref: float, steering_ref: float, n_steps: int) -> None:
         """n_steps control steps of a batch of one, on Python floats: the same model, without numpy's overhead."""
