@@ -213,8 +213,8 @@ class Boxes:
         n_cars, n_beams = len(poses), len(beam_angles)
         step = (beam_angles[-1] - beam_angles[0]) / (n_beams - 1) if n_beams > 1 else 2 * np.pi
         first = poses[:, 2] + beam_angles[0]
-        owner, box_id, _ = self._pairs(index, index.cells(poses[:, :2]))
-        cx, cy, c0, c1, s0, s1, half_x, half_y, box_yaw = self._columns[:, box_id]
+        owner, columns, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, half_x, half_y, box_yaw = columns
         dx, dy = poses[owner, 0] - cx, poses[owner, 1] - cy
         local = np.column_stack([dx * c0 + dy * s0, dx * c1 + dy * s1])
         # Distance from the origin to the line of the x side and of the y side that face it (if positive).
@@ -262,8 +262,8 @@ class Boxes:
         theta = (poses[:, 2:3] + beam_angles).ravel()
         sector = np.minimum(np.mod(theta, 2 * np.pi) * (index.sectors / (2 * np.pi)), index.sectors - 1).astype(np.int64)
         row = np.repeat(index.cells(poses[:, :2]) * index.sectors, n_beams) + sector
-        ray, box_id, n_listed = self._pairs(index, row)
-        cx, cy, c0, c1, s0, s1, hx, hy, _ = self._columns[:, box_id]
+        ray, columns, n_listed = self._pairs(index, row)
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = columns
         x, y = (np.repeat(poses[:, k], n_beams)[ray] for k in (0, 1))
         dx, dy = x - cx, y - cy
         cos, sin = np.cos(theta)[ray], np.sin(theta)[ray]
@@ -292,8 +292,8 @@ class Boxes:
 
         index must reach the rectangle's circumradius. Separating axis test on the four side directions.
         """
-        car, box_id, _ = self._pairs(index, index.cells(poses[:, :2]))
-        cx, cy, c0, c1, s0, s1, hx, hy, _ = self._columns[:, box_id]
+        car, columns, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = columns
         rx, ry = cx - poses[car, 0], cy - poses[car, 1]
         # Boxes beyond the sum of the circumradii cannot touch: often none is that close, and the test ends here.
         near = np.flatnonzero(rx * rx + ry * ry <= (math.hypot(*half) + np.hypot(hx, hy)) ** 2)
@@ -318,8 +318,9 @@ class Boxes:
         return overlapping
 
     def _pairs(self, index: _CellIndex, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """(owner, box) pairs of the boxes index lists for rows (R,) of its cells (sorted by owner), then of every
-        moving box with every row; and the number of listed pairs."""
+        """(owner, box columns (9, P)) of the pairs of each row (R,) of index's cells with the boxes it lists (sorted by
+        owner), then with every moving box; and the number of listed pairs.
+        """
         count = index.count[rows]
         owner = np.repeat(np.arange(len(rows)), count)
         box_id = index.flat[np.arange(len(owner)) - np.repeat(np.cumsum(count) - count - index.start[rows], count)]
@@ -327,7 +328,7 @@ class Boxes:
         if len(moving):
             owner = np.concatenate([owner, np.repeat(np.arange(len(rows)), len(moving))])
             box_id = np.concatenate([box_id, np.tile(moving, len(rows))])
-        return owner, box_id, int(count.sum())
+        return owner, self._columns[:, box_id], int(count.sum())
 
 
 def _geom_name(model: mujoco.MjModel, geom: int) -> str:
