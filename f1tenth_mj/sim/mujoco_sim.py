@@ -167,7 +167,8 @@ class MujocoCar:
         d = self.data
         self._position = d.qpos[self._root_qpos:self._root_qpos + 2]
         self._axes = d.xmat[self._chassis]
-        self._linear_velocity = d.qvel[self._root_qvel:self._root_qvel + 3]
+        self._velocity = d.qvel[self._root_qvel:self._root_qvel + 6]
+        self._linear_velocity = self._velocity[:3]
         self._contact = d.sensordata[self._contacts:self._contacts + 1]
 
         self.crash_test = self._touching
@@ -243,9 +244,9 @@ class MujocoCar:
             accel = min(max(speed_gain * (speed_ref - setpoint), -max_decel), max_accel)
             # Anti-windup: the setpoint stays within `band` of the chassis speed (the body x axis dotted with
             # the velocity), so that wheels the friction cannot follow are not driven ever further from it.
-            xx, _, _, xy, _, _, xz, _, _ = axes.tolist()
+            r00, _, _, r10, _, _, r20, _, _ = axes.tolist()
             vx, vy, vz = velocity.tolist()
-            speed = xx * vx + xy * vy + xz * vz
+            speed = r00 * vx + r10 * vy + r20 * vz
             new_setpoint = min(max(setpoint + accel * dt, speed - band), speed + band)
             self._share_drive((new_setpoint - setpoint) / dt)
             setpoint = new_setpoint
@@ -306,17 +307,17 @@ class MujocoCar:
     @property
     def velocity(self) -> tuple[float, float, float]:
         """(longitudinal, lateral) speed of the centre of gravity in the body frame (m/s), and yaw rate (rad/s)."""
-        rotation = self.data.xmat[self._chassis].reshape(3, 3)
-        qvel = self.data.qvel[self._root_qvel:self._root_qvel + 6]
-        linear = rotation.T @ qvel[:3]  # the free joint's linear velocity is in the world frame
-        yaw_rate = rotation[2] @ qvel[3:]  # its angular velocity in the body frame
-        return float(linear[0]), float(linear[1]), float(yaw_rate)
+        # The free joint's linear velocity is in the world frame (into the body frame by the transposed rotation
+        # xmat), its angular velocity in the body frame (the yaw rate is its world z component).
+        r00, r01, _, r10, r11, _, r20, r21, r22 = self._axes.tolist()
+        vx, vy, vz, wx, wy, wz = self._velocity.tolist()
+        return r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r20 * wx + r21 * wy + r22 * wz
 
     @property
     def steering(self) -> float:
         """The bicycle-model angle (rad) implied by the two front-wheel steering joints."""
-        left, right = self.data.qpos[self._steer_qpos]
-        return car_model.bicycle_steering(left, right, self.params)
+        qpos = self.data.qpos
+        return car_model.bicycle_steering(float(qpos[self._steer_qpos[0]]), float(qpos[self._steer_qpos[1]]), self.params)
 
     @property
     def wheel_speeds(self) -> np.ndarray:
