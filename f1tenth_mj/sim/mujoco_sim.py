@@ -296,7 +296,8 @@ class MujocoCar:
     def _diverged(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
         d = self.data
-        return bool(d.warning.number.any()) or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        # A NaN or an infinity anywhere makes the sum one (so do finite values near overflow, as unstable).
+        return bool(d.warning.number.any()) or not math.isfinite(d.qpos.sum() + d.qvel.sum())
 
     @property
     def pose(self) -> np.ndarray:

@@ -150,6 +150,10 @@ class Boxes:
         self.height = height
         self._model = model
         self.moving_ids = ids[~fixed]
+        # Consecutive ids (the obstacle slots of a scene) as a slice: every scan reads them, a view is cheaper.
+        consecutive = len(self.moving_ids) and np.array_equal(np.diff(self.moving_ids), np.ones(len(self.moving_ids) - 1))
+        self._moving_rows = (slice(int(self.moving_ids[0]), int(self.moving_ids[-1]) + 1) if consecutive
+                             else self.moving_ids)
         self._moving_key = None
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
@@ -186,12 +190,12 @@ class Boxes:
 
     def refresh(self, data: mujoco.MjData) -> bool:
         """Re-read the moving boxes from data, if they moved; whether they did."""
-        ids = self.moving_ids
-        key = np.concatenate([data.geom_xpos[ids].ravel(), data.geom_xmat[ids].ravel()])
-        if self._moving_key is not None and np.array_equal(key, self._moving_key):
+        ids = self._moving_rows
+        pos, mat = data.geom_xpos[ids], data.geom_xmat[ids]
+        if self._moving_key is not None and (pos == self._moving_key[0]).all() and (mat == self._moving_key[1]).all():
             return False
-        self.moving = self._planar(data, ids)
-        self._moving_key = key
+        self.moving = self._planar(data, self.moving_ids)
+        self._moving_key = pos.copy(), mat.copy()
         self._pack()
         return True
 
