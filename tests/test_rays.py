@@ -109,6 +109,7 @@ def test_batched_scan_equals_single_scans(porto, num_beams):
     for obstacles in (np.zeros((0, 3)), np.column_stack([track.centerline.point_at(s[[2, 9]] + 1.0), [0.4, 1.0]])):
         scene.set_obstacles(model, data, obstacles)
         mujoco.mj_forward(model, data)
+        caster.boxes.refresh(data)  # as the kinematic model does when it places obstacles, before any scan
         inside = np.vstack([poses, [[*obstacles[0, :2], 0.0]]]) if len(obstacles) else poses
         batch = caster.scan_batch(data, inside)
         np.testing.assert_allclose(batch, [caster.scan(data, p) for p in inside], rtol=0, atol=1e-12)

@@ -155,6 +155,7 @@ class Boxes:
         self._moving_rows = (slice(int(self.moving_ids[0]), int(self.moving_ids[-1]) + 1) if consecutive
                              else self.moving_ids)
         self._moving_key = None
+        self.version = 0
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
         self.fixed = self._planar(data, ids[fixed])
@@ -188,16 +189,16 @@ class Boxes:
         self._columns = np.ascontiguousarray(self.packed.T)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
 
-    def refresh(self, data: mujoco.MjData) -> bool:
-        """Re-read the moving boxes from data, if they moved; whether they did."""
+    def refresh(self, data: mujoco.MjData) -> None:
+        """Re-read the moving boxes from data, if they moved (then `version` counts one more)."""
         ids = self._moving_rows
         pos, mat = data.geom_xpos[ids], data.geom_xmat[ids]
         if self._moving_key is not None and (pos == self._moving_key[0]).all() and (mat == self._moving_key[1]).all():
-            return False
+            return
         self.moving = self._planar(data, self.moving_ids)
         self._moving_key = pos.copy(), mat.copy()
+        self.version += 1
         self._pack()
-        return True
 
     def clear(self, index: _CellIndex, x: float, y: float, reach: float) -> bool:
         """Whether no box comes within reach of the point (x, y), reach at most the index's: a cheap test on floats."""
@@ -363,6 +364,7 @@ class RayCaster:
             # following each scan's data when they move.
             self._data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, self._data)
+            self._version = -1
             self._origin = np.array([0.0, 0.0, height])
             self._directions = np.zeros((config.num_beams, 3))
             self._geoms = np.zeros(config.num_beams, dtype=np.int32)
@@ -382,11 +384,14 @@ class RayCaster:
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must have shape (B, 3), got {poses.shape}")
-        if self.boxes.refresh(data) and self._sparse:
+        self.boxes.refresh(data)
+        if self._sparse and self._version != self.boxes.version:
+            # The boxes moved since MuJoCo's copy of them was posed (by this scan's data or an earlier refresh).
             self._data.qpos[:] = data.qpos
             self._data.mocap_pos[:] = data.mocap_pos
             self._data.mocap_quat[:] = data.mocap_quat
             mujoco.mj_kinematics(self._model, self._data)
+            self._version = self.boxes.version
         if self._sparse and len(poses) == 1:
             x, y, yaw = (float(v) for v in poses[0])
             if self.boxes.clear(self._near, x, y, 0.0):
