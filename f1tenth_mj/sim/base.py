@@ -24,7 +24,8 @@ class SimConfig:
     control_dt: float = 0.01
     """Period of the speed and steering loops (s): the paper's time step."""
     physics_dt: float = 0.005
-    """MuJoCo integration step (s); a divisor of control_dt. A car faster than 7 m/s takes shorter steps (MujocoCar)."""
+    """MuJoCo integration step (s), a divisor of control_dt; shorter for a car whose max_speed would cover more than
+    mujoco_sim.MAX_STEP_TRAVEL in one."""
     planner_every: int = 10
     """Control steps per planner decision (10 Hz with the defaults)."""
     num_beams: int = 10
