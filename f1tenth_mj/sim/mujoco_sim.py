@@ -29,6 +29,10 @@ SETTLE_TIME = 0.3
 # Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
 _WALL_REACH_MARGIN = 0.2
 
+# Most travel (m) at max_speed in one physics step: below the contact margin plus half a 0.05 m wall, so that
+# the chassis box is always caught inside a wall's near half (a faster car takes more, shorter steps).
+MAX_STEP_TRAVEL = 0.035
+
 _GRAVITY = 9.81
 
 # Share of an axle's friction limit its motor may use: a margin below the cone, where MuJoCo's contacts slide.
@@ -131,7 +135,9 @@ class MujocoCar:
                  pose=(0.0, 0.0, 0.0), walls: NearbyWalls | None = None):
         self.params = params or VehicleParams()
         self.config = config or SimConfig()
-        scene.option.timestep = self.config.physics_dt
+        self._substeps = max(round(self.config.control_dt / self.config.physics_dt),
+                             math.ceil(self.config.control_dt * self.params.max_speed / MAX_STEP_TRAVEL - 1e-9))
+        scene.option.timestep = self.config.control_dt / self._substeps
         if walls is not None:
             walls.add_proxies(scene)
         car_model.attach_car(scene, self.params, pose, prefix=PREFIX)
@@ -140,7 +146,6 @@ class MujocoCar:
         self._walls = walls
         if walls is not None:
             walls.bind(self.model)
-        self._substeps = round(self.config.control_dt / self.config.physics_dt)
 
         m = self.model
         self._chassis = m.body(f"{PREFIX}chassis").id
@@ -156,6 +161,15 @@ class MujocoCar:
         self._kv = float(m.actuator_gainprm[first + 2, 0] + m.actuator_gainprm[first + 3, 0])
         self._gain, self._bias, self._force = m.actuator_gainprm, m.actuator_biasprm, m.actuator_forcerange
         self._contacts = m.sensor_adr[m.sensor(f"{PREFIX}chassis_contacts").id]
+        p = self.params
+        self._load_terms = (p.mass, p.mass * _GRAVITY, _GRAVITY * p.lr, p.cg_height, p.wheelbase, _TRACTION * p.friction)
+        # Views into the state that the control loop reads every step.
+        d = self.data
+        self._position = d.qpos[self._root_qpos:self._root_qpos + 2]
+        self._axes = d.xmat[self._chassis]
+        self._velocity = d.qvel[self._root_qvel:self._root_qvel + 6]
+        self._linear_velocity = self._velocity[:3]
+        self._contact = d.sensordata[self._contacts:self._contacts + 1]
 
         self.crash_test = self._touching
         """What counts as a crash after a control step: the chassis touching a wall or an obstacle (replaceable)."""
@@ -169,7 +183,7 @@ class MujocoCar:
         """The car's qpos at rest on the floor, relative to pose: sunk into the tyre contacts, joints settled."""
         d = self.data
         mujoco.mj_resetData(self.model, d)
-        mujoco.mj_step(self.model, d, nstep=round(SETTLE_TIME / self.config.physics_dt))
+        mujoco.mj_step(self.model, d, nstep=round(SETTLE_TIME / self.model.opt.timestep))
         if d.warning.number.any():
             raise RuntimeError("the car did not come to rest on the floor: its model is unstable")
         rest = d.qpos.copy()
@@ -215,39 +229,45 @@ class MujocoCar:
         p, dt = self.params, self.config.control_dt
         speed_ref = min(max(speed_ref, -p.max_speed), p.max_speed)
         steering_ref = min(max(steering_ref, -p.max_steering), p.max_steering)
-        m, d, ctrl, root, walls = self.model, self.data, self.data.ctrl, self._root_qpos, self._walls
-        band = _SETPOINT_BAND * max(p.max_accel, p.max_decel) * dt
+        # The loop runs once per control step: plain floats, and views into the MuJoCo state read with tolist(),
+        # cost a fraction of numpy scalars.
+        m, d, ctrl, walls, substeps = self.model, self.data, self.data.ctrl, self._walls, self._substeps
+        position, axes, velocity, crash_test = self._position, self._axes, self._linear_velocity, self.crash_test
+        left_ctrl, right_ctrl, front_ctrl, rear_ctrl = range(self._ctrl.start, self._ctrl.stop)
+        speed_gain, max_accel, max_decel = p.speed_gain, p.max_accel, p.max_decel
+        steering_gain, max_rate, max_steering = p.steering_gain, p.max_steering_rate, p.max_steering
+        band = _SETPOINT_BAND * max(max_accel, max_decel) * dt
+        setpoint, steering = self._speed, self._steering
         for i in range(n_steps):
             if walls is not None:
-                walls.update(m, d, float(d.qpos[root]), float(d.qpos[root + 1]))
-            accel = min(max(p.speed_gain * (speed_ref - self._speed), -p.max_decel), p.max_accel)
-            # Anti-windup: the setpoint stays within `band` of the chassis speed, so that wheels the friction
-            # cannot follow are not driven ever further from it.
-            speed = self._longitudinal_speed()
-            setpoint = min(max(self._speed + accel * dt, speed - band), speed + band)
-            self._share_drive((setpoint - self._speed) / dt)
-            self._speed = setpoint
-            rate = p.steering_gain * (steering_ref - self._steering)
-            rate = min(max(rate, -p.max_steering_rate), p.max_steering_rate)
-            self._steering = min(max(self._steering + rate * dt, -p.max_steering), p.max_steering)
-            left, right = car_model.ackermann_angles(self._steering, p)
-            ctrl[self._ctrl] = left, right, self._speed * car_model.front_axle_speed_ratio(self._steering), self._speed
+                walls.update(m, d, *position.tolist())
+            accel = min(max(speed_gain * (speed_ref - setpoint), -max_decel), max_accel)
+            # Anti-windup: the setpoint stays within `band` of the chassis speed (the body x axis dotted with
+            # the velocity), so that wheels the friction cannot follow are not driven ever further from it.
+            r00, _, _, r10, _, _, r20, _, _ = axes.tolist()
+            vx, vy, vz = velocity.tolist()
+            speed = r00 * vx + r10 * vy + r20 * vz
+            new_setpoint = min(max(setpoint + accel * dt, speed - band), speed + band)
+            self._share_drive((new_setpoint - setpoint) / dt)
+            setpoint = new_setpoint
+            rate = min(max(steering_gain * (steering_ref - steering), -max_rate), max_rate)
+            steering = min(max(steering + rate * dt, -max_steering), max_steering)
+            ctrl[left_ctrl], ctrl[right_ctrl] = car_model.ackermann_angles(steering, p)
+            ctrl[front_ctrl] = setpoint * car_model.front_axle_speed_ratio(steering)
+            ctrl[rear_ctrl] = setpoint
             time = d.time
-            mujoco.mj_step(m, d, nstep=self._substeps)
+            mujoco.mj_step(m, d, nstep=substeps)
             # MuJoCo resets a diverging state (time restarts from 0); other warnings are checked below.
             if d.time < time:
+                self._speed, self._steering = setpoint, steering
                 self.failed = True
                 return i + 1
-            if self.crash_test():
+            if crash_test():
                 self.crashed = True
                 break
+        self._speed, self._steering = setpoint, steering
         self.failed = self._diverged()
         return i + 1
-
-    def _longitudinal_speed(self) -> float:
-        """Speed of the chassis along its heading (m/s), cheaply: the body x axis dotted with the velocity."""
-        xmat, qvel, dof = self.data.xmat[self._chassis], self.data.qvel, self._root_qvel
-        return float(xmat[0] * qvel[dof] + xmat[3] * qvel[dof + 1] + xmat[6] * qvel[dof + 2])
 
     def _share_drive(self, accel: float) -> None:
         """Split the drive between the axles by their load under accel, each within what its tyres can take.
@@ -257,23 +277,27 @@ class MujocoCar:
         axle is its share of the weight (after the load transfer of accel) and its force at most friction
         times its load. Beyond the friction limit the car still slides sideways, as it should.
         """
-        p = self.params
-        weight = p.mass * _GRAVITY
-        front = min(max(p.mass * (_GRAVITY * p.lr - accel * p.cg_height) / p.wheelbase, 0.0), weight)
-        for actuator, load in zip(self._drive, (front, weight - front)):
-            kv = self._kv * load / weight
-            self._gain[actuator, 0] = kv
-            self._bias[actuator, 2] = -kv
-            self._force[actuator] = -_TRACTION * p.friction * load, _TRACTION * p.friction * load
+        mass, weight, front_moment, cg_height, wheelbase, grip = self._load_terms
+        front = min(max(mass * (front_moment - accel * cg_height) / wheelbase, 0.0), weight)
+        rear = weight - front
+        front_drive, rear_drive = self._drive
+        gain, bias, force, kv = self._gain, self._bias, self._force, self._kv
+        gain[front_drive, 0] = kv * front / weight
+        gain[rear_drive, 0] = kv * rear / weight
+        bias[front_drive, 2] = -gain[front_drive, 0]
+        bias[rear_drive, 2] = -gain[rear_drive, 0]
+        force[front_drive] = -grip * front, grip * front
+        force[rear_drive] = -grip * rear, grip * rear
 
     def _touching(self) -> bool:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
-        return bool(self.data.sensordata[self._contacts] > 0)
+        return bool(self._contact[0] > 0)
 
     def _diverged(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
         d = self.data
-        return bool(d.warning.number.any()) or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        # A NaN or an infinity anywhere makes the sum one (so do finite values near overflow, as unstable).
+        return bool(d.warning.number.any()) or not math.isfinite(d.qpos.sum() + d.qvel.sum())
 
     @property
     def pose(self) -> np.ndarray:
@@ -284,17 +308,17 @@ class MujocoCar:
     @property
     def velocity(self) -> tuple[float, float, float]:
         """(longitudinal, lateral) speed of the centre of gravity in the body frame (m/s), and yaw rate (rad/s)."""
-        rotation = self.data.xmat[self._chassis].reshape(3, 3)
-        qvel = self.data.qvel[self._root_qvel:self._root_qvel + 6]
-        linear = rotation.T @ qvel[:3]  # the free joint's linear velocity is in the world frame
-        yaw_rate = rotation[2] @ qvel[3:]  # its angular velocity in the body frame
-        return float(linear[0]), float(linear[1]), float(yaw_rate)
+        # The free joint's linear velocity is in the world frame (into the body frame by the transposed rotation
+        # xmat), its angular velocity in the body frame (the yaw rate is its world z component).
+        r00, r01, _, r10, r11, _, r20, r21, r22 = self._axes.tolist()
+        vx, vy, vz, wx, wy, wz = self._velocity.tolist()
+        return r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r20 * wx + r21 * wy + r22 * wz
 
     @property
     def steering(self) -> float:
         """The bicycle-model angle (rad) implied by the two front-wheel steering joints."""
-        left, right = self.data.qpos[self._steer_qpos]
-        return car_model.bicycle_steering(left, right, self.params)
+        qpos = self.data.qpos
+        return car_model.bicycle_steering(float(qpos[self._steer_qpos[0]]), float(qpos[self._steer_qpos[1]]), self.params)
 
     @property
     def wheel_speeds(self) -> np.ndarray:
@@ -361,15 +385,20 @@ class MujocoSim(Simulator):
             self.grid.set_obstacles(obstacles)
         mujoco.mj_kinematics(self.scene_model, self.scene_data)
         self.car.forward()
-        self.laps.reset(self._project(self.car.pose).s, time=0.0)
-        self._state = self._observe()
+        pose = self.car.pose
+        projection = self._project(pose)
+        self.laps.reset(projection.s, time=0.0)
+        self._state = self._observe(pose, projection)
         return self._state
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
         """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
-        if self.car.step(speed_ref, steering_ref, n_steps) and not self.car.failed:
-            self.laps.update(self._project(self.car.pose).s, self.data.time)
-        self._state = self._observe()
+        stepped = self.car.step(speed_ref, steering_ref, n_steps)
+        pose = self.car.pose
+        projection = self._project(pose)
+        if stepped and not self.car.failed:
+            self.laps.update(projection.s, self.data.time)
+        self._state = self._observe(pose, projection)
         return self._state
 
     @property
@@ -387,12 +416,10 @@ class MujocoSim(Simulator):
             return self.grid.march(pose, config.beam_angles, config.max_range, config.march_steps)[0]
         return self.rays.scan(self.scene_data, pose)
 
-    def _observe(self) -> SimState:
-        """The SimState of the current MuJoCo state."""
+    def _observe(self, pose: np.ndarray, projection) -> SimState:
+        """The SimState of the current MuJoCo state, whose car pose and its projection are given."""
         car = self.car
-        pose = car.pose
         speed, lateral, yaw_rate = car.velocity
-        projection = self._project(pose)
         slip = math.atan2(lateral, speed) if math.hypot(speed, lateral) > _MIN_SLIP_SPEED else 0.0
         return SimState(
             time=float(self.data.time),

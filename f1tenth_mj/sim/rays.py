@@ -36,6 +36,9 @@ SPARSE_BEAMS = 64
 # Cell size (m) and direction sectors of the cell lists of sparse scans.
 _SPARSE_CELL = 0.5
 _SECTORS = 32
+# Cell size (m) of the grid telling a single sparse scan whether its origin may lie inside a box: fine, so that
+# only poses within a few centimetres of a wall take the numpy cast.
+_INSIDE_CELL = 0.1
 
 # Beams within this angle of a side's end count as meeting it (a beam through a corner meets both sides).
 _ANGLE_EPS = 1e-9
@@ -57,7 +60,6 @@ class _CellIndex:
         """boxes: packed rows (M, 9) as in Boxes."""
         self.cell_size = cell_size
         self.sectors = sectors
-        self.rows = None  # the padded table with the moving boxes appended, kept by Boxes
         radius = np.hypot(boxes[:, 6], boxes[:, 7])
         if len(boxes):
             lo = boxes[:, :2].min(axis=0) - radius.max() - reach
@@ -67,7 +69,6 @@ class _CellIndex:
         self.origin = lo
         self.shape = tuple(np.maximum(np.ceil((hi - lo) / cell_size).astype(int), 1))
         self._last = np.array(self.shape) - 1
-        self._strides = np.array([self.shape[1], 1])
         rows, ids = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
         # Box by box over the block of cells its reach covers: far fewer pairs than all cells with all boxes.
         for i, box in enumerate(boxes):
@@ -94,8 +95,8 @@ class _CellIndex:
 
     def cells(self, xy: np.ndarray) -> np.ndarray:
         """Cell numbers (B,) of points (B, 2); points off the grid get a border cell (no box in reach)."""
-        cells = np.minimum(np.maximum((xy - self.origin) // self.cell_size, 0), self._last).astype(np.int64)
-        return cells @ self._strides
+        cells = np.clip((xy - self.origin) // self.cell_size, 0, self._last)
+        return (cells[:, 0] * self.shape[1] + cells[:, 1]).astype(np.int64)
 
 
 _CORNERS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
@@ -148,13 +149,17 @@ class Boxes:
         fixed = (model.body_weldid[body] == 0) & (model.body_mocapid[body] == -1)
         self.height = height
         self._model = model
-        self._moving_ids = ids[~fixed]
+        self.moving_ids = ids[~fixed]
+        # Consecutive ids (the obstacle slots of a scene) as a slice: every scan reads them, a view is cheaper.
+        consecutive = len(self.moving_ids) and np.array_equal(np.diff(self.moving_ids), np.ones(len(self.moving_ids) - 1))
+        self._moving_rows = (slice(int(self.moving_ids[0]), int(self.moving_ids[-1]) + 1) if consecutive
+                             else self.moving_ids)
         self._moving_key = None
+        self.version = 0
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
         self.fixed = self._planar(data, ids[fixed])
-        self.moving = self._planar(data, self._moving_ids)
-        self._indexes: list[_CellIndex] = []
+        self.moving = self._planar(data, self.moving_ids)
         self._pack()
 
     def _planar(self, data: mujoco.MjData, ids: np.ndarray) -> np.ndarray:
@@ -173,34 +178,27 @@ class Boxes:
         return np.column_stack([pos[cut, :2], cos, -sin, sin, cos, size[cut, :2], yaw])
 
     def index(self, reach: float, cell_size: float = 1.0, sectors: int = 1) -> _CellIndex:
-        """A grid listing, per cell (and direction sector), the fixed boxes within reach and all moving ones."""
-        index = _CellIndex(self.fixed, reach, cell_size, sectors)
-        if index.table is not None:
-            self._indexes.append(index)
-            index.rows = self._with_moving(index.table)
-        return index
+        """A grid listing, per cell (and direction sector), the fixed boxes within reach; the casts add the moving ones."""
+        return _CellIndex(self.fixed, reach, cell_size, sectors)
 
     def _pack(self) -> None:
-        # Row len(fixed) is the padding of the cell tables: far away, so that it faces nothing and meets nothing.
+        # Row len(fixed) stands for the padding of the cell tables (index.table): far away, it meets nothing.
         pad = np.array([[1e9, 1e9, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.packed = np.concatenate([self.fixed, pad, self.moving])
+        # The same rows as columns (9, M): gathering boxes for many pairs then reads each quantity contiguously.
+        self._columns = np.ascontiguousarray(self.packed.T)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
-        for index in self._indexes:
-            index.rows = self._with_moving(index.table)
-
-    def _with_moving(self, table: np.ndarray) -> np.ndarray:
-        """A cell table (cells, C) of fixed-box rows, with the rows of every moving box appended to each cell."""
-        moving = np.arange(len(self.fixed) + 1, len(self.packed))
-        return np.concatenate([table, np.broadcast_to(moving, (len(table), len(moving)))], axis=1)
 
     def refresh(self, data: mujoco.MjData) -> None:
-        """Re-read the moving boxes from data, if they moved."""
-        ids = self._moving_ids
-        key = np.concatenate([data.geom_xpos[ids].ravel(), data.geom_xmat[ids].ravel()])
-        if self._moving_key is None or not np.array_equal(key, self._moving_key):
-            self.moving = self._planar(data, ids)
-            self._moving_key = key
-            self._pack()
+        """Re-read the moving boxes from data, if they moved (then `version` counts one more)."""
+        ids = self._moving_rows
+        pos, mat = data.geom_xpos[ids], data.geom_xmat[ids]
+        if self._moving_key is not None and (pos == self._moving_key[0]).all() and (mat == self._moving_key[1]).all():
+            return
+        self.moving = self._planar(data, self.moving_ids)
+        self._moving_key = pos.copy(), mat.copy()
+        self.version += 1
+        self._pack()
 
     def clear(self, index: _CellIndex, x: float, y: float, reach: float) -> bool:
         """Whether no box comes within reach of the point (x, y), reach at most the index's: a cheap test on floats."""
@@ -220,21 +218,20 @@ class Boxes:
         n_cars, n_beams = len(poses), len(beam_angles)
         step = (beam_angles[-1] - beam_angles[0]) / (n_beams - 1) if n_beams > 1 else 2 * np.pi
         first = poses[:, 2] + beam_angles[0]
-        rows = index.rows[index.cells(poses[:, :2])]
-        n_cand = rows.shape[1]
-        box = self.packed[rows.ravel()]
-        rel = (poses[:, None, :2] - box.reshape(n_cars, n_cand, -1)[..., :2]).reshape(-1, 2)
-        local = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
+        owner, columns, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, half_x, half_y, box_yaw = columns
+        dx, dy = poses[owner, 0] - cx, poses[owner, 1] - cy
+        local = np.column_stack([dx * c0 + dy * s0, dx * c1 + dy * s1])
         # Distance from the origin to the line of the x side and of the y side that face it (if positive).
-        dist = np.abs(local) - box[:, 6:8]
+        dist = np.abs(local) - np.column_stack([half_x, half_y])
         ranges = np.full(n_cars * n_beams, max_range)
         pair, kind = np.nonzero((dist > 0) & (dist < max_range))
         if len(pair):
-            car = pair // n_cand
+            car = owner[pair]
             d = dist[pair, kind]
             ox, oy = local[pair].T
             sign = np.sign(local[pair, kind])
-            hx, hy, yaw = box[pair, 6:9].T
+            hx, hy, yaw = half_x[pair], half_y[pair], box_yaw[pair]
             # Ends of a side in counter-clockwise order as seen from outside: x side sign*(hx, hy) -> sign*(hx, -hy),
             # y side sign*(-hx, hy) -> sign*(hx, hy).
             flip = 1 - 2 * kind
@@ -255,8 +252,7 @@ class Boxes:
             beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - offset, counts)
             np.minimum.at(ranges, beam, d[side] / np.cos(base[side] + beam * step))
         ranges = ranges.reshape(n_cars, n_beams)
-        inside = (np.maximum(dist[:, 0], dist[:, 1]) < 0).reshape(n_cars, n_cand).any(axis=1)
-        ranges[inside] = 0.0
+        ranges[owner[np.maximum(dist[:, 0], dist[:, 1]) < 0]] = 0.0
         return ranges
 
 
@@ -271,30 +267,29 @@ class Boxes:
         theta = (poses[:, 2:3] + beam_angles).ravel()
         sector = np.minimum(np.mod(theta, 2 * np.pi) * (index.sectors / (2 * np.pi)), index.sectors - 1).astype(np.int64)
         row = np.repeat(index.cells(poses[:, :2]) * index.sectors, n_beams) + sector
-        count = index.count[row]
-        ray = np.repeat(np.arange(len(row)), count)
-        box_id = index.flat[np.arange(len(ray)) - np.repeat(np.cumsum(count) - count - index.start[row], count)]
-        moving = np.arange(len(self.fixed) + 1, len(self.packed))
-        if len(moving):
-            ray = np.concatenate([ray, np.repeat(np.arange(len(row)), len(moving))])
-            box_id = np.concatenate([box_id, np.tile(moving, len(row))])
-        box = self.packed[box_id]
-        rel = poses[ray // n_beams, :2] - box[:, :2]
-        # Ray origin and direction in each box's coordinates.
-        origin = rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]
-        cos, sin = np.cos(theta)[ray, None], np.sin(theta)[ray, None]
-        direction = cos * box[:, 2:4] + sin * box[:, 4:6]
+        ray, columns, n_listed = self._pairs(index, row)
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = columns
+        x, y = (np.repeat(poses[:, k], n_beams)[ray] for k in (0, 1))
+        dx, dy = x - cx, y - cy
+        cos, sin = np.cos(theta)[ray], np.sin(theta)[ray]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inverse = 1.0 / direction
-            low = (-box[:, 6:8] - origin) * inverse
-            high = (box[:, 6:8] - origin) * inverse
+            # Ray origin and inverse direction in each box's coordinates, and the slabs' entry and exit distances.
+            ox, oy = dx * c0 + dy * s0, dx * c1 + dy * s1
+            ix, iy = 1.0 / (cos * c0 + sin * s0), 1.0 / (cos * c1 + sin * s1)
+            low_x, high_x = (-hx - ox) * ix, (hx - ox) * ix
+            low_y, high_y = (-hy - oy) * iy, (hy - oy) * iy
         # fmin/fmax drop the NaN of a ray running exactly along a face (0 * inf): that slab then does not limit it.
-        near, far = np.fmin(low, high), np.fmax(low, high)
-        enter = np.fmax(near[:, 0], near[:, 1])
-        leave = np.fmin(far[:, 0], far[:, 1])
+        enter = np.fmax(np.fmin(low_x, high_x), np.fmin(low_y, high_y))
+        leave = np.fmin(np.fmax(low_x, high_x), np.fmax(low_y, high_y))
+        distance = np.where((enter <= leave) & (leave >= 0), np.maximum(enter, 0.0), max_range)
         ranges = np.full(len(row), max_range)
-        hit = (enter <= leave) & (leave >= 0)
-        np.minimum.at(ranges, ray[hit], np.maximum(enter[hit], 0.0))
+        # The listed pairs come in runs per ray: a reduction per run; the moving ones form a (rays, moving) block.
+        if n_listed:
+            first = np.flatnonzero(np.concatenate([[True], ray[1:n_listed] != ray[:n_listed - 1]]))
+            listed = ray[first]
+            ranges[listed] = np.minimum(np.minimum.reduceat(distance[:n_listed], first), max_range)
+        if len(distance) > n_listed:
+            ranges = np.minimum(ranges, distance[n_listed:].reshape(len(row), -1).min(axis=1))
         return ranges.reshape(n_cars, n_beams)
 
     def overlaps(self, index: _CellIndex, poses: np.ndarray, half: tuple[float, float]) -> np.ndarray:
@@ -302,30 +297,43 @@ class Boxes:
 
         index must reach the rectangle's circumradius. Separating axis test on the four side directions.
         """
-        rows = index.rows[index.cells(poses[:, :2])]
-        n_cand = rows.shape[1]
-        box = self.packed[rows.ravel()]
-        rel = (box.reshape(len(poses), n_cand, -1)[..., :2] - poses[:, None, :2]).reshape(-1, 2)
+        car, columns, _ = self._pairs(index, index.cells(poses[:, :2]))
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = columns
+        rx, ry = cx - poses[car, 0], cy - poses[car, 1]
         # Boxes beyond the sum of the circumradii cannot touch: often none is that close, and the test ends here.
-        near = np.einsum("ij,ij->i", rel, rel) <= (math.hypot(*half) + np.hypot(box[:, 6], box[:, 7])) ** 2
-        if not near.any():
-            return np.zeros(len(poses), dtype=bool)
-        cos_c, sin_c = np.repeat(np.cos(poses[:, 2]), n_cand), np.repeat(np.sin(poses[:, 2]), n_cand)
-        in_car = np.abs([rel[:, 0] * cos_c + rel[:, 1] * sin_c, rel[:, 1] * cos_c - rel[:, 0] * sin_c])
-        in_box = np.abs(rel[:, :1] * box[:, 2:4] + rel[:, 1:] * box[:, 4:6]).T
+        near = np.flatnonzero(rx * rx + ry * ry <= (math.hypot(*half) + np.hypot(hx, hy)) ** 2)
+        overlapping = np.zeros(len(poses), dtype=bool)
+        if not len(near):
+            return overlapping
+        car, rx, ry, c0, c1, s0, s1, hx, hy = (v[near] for v in (car, rx, ry, c0, c1, s0, s1, hx, hy))
+        cos_c, sin_c = np.cos(poses[car, 2]), np.sin(poses[car, 2])
+        in_car_x, in_car_y = np.abs(rx * cos_c + ry * sin_c), np.abs(ry * cos_c - rx * sin_c)
+        in_box_x, in_box_y = np.abs(rx * c0 + ry * s0), np.abs(rx * c1 + ry * s1)
         # Cosine and sine of the box's yaw relative to the car's.
-        c = np.abs(box[:, 5] * cos_c + box[:, 4] * sin_c)
-        s = np.abs(box[:, 4] * cos_c - box[:, 5] * sin_c)
+        c = np.abs(s1 * cos_c + s0 * sin_c)
+        s = np.abs(s0 * cos_c - s1 * sin_c)
         a, b = half
-        hx, hy = box[:, 6], box[:, 7]
         apart = (
-            ~near
-            | (in_car[0] > a + hx * c + hy * s)
-            | (in_car[1] > b + hx * s + hy * c)
-            | (in_box[0] > hx + a * c + b * s)
-            | (in_box[1] > hy + a * s + b * c)
+            (in_car_x > a + hx * c + hy * s)
+            | (in_car_y > b + hx * s + hy * c)
+            | (in_box_x > hx + a * c + b * s)
+            | (in_box_y > hy + a * s + b * c)
         )
-        return ~apart.reshape(len(poses), n_cand).all(axis=1)
+        overlapping[car[~apart]] = True
+        return overlapping
+
+    def _pairs(self, index: _CellIndex, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """(owner, box columns (9, P)) of the pairs of each row (R,) of index's cells with the boxes it lists (sorted by
+        owner), then with every moving box; and the number of listed pairs.
+        """
+        count = index.count[rows]
+        owner = np.repeat(np.arange(len(rows)), count)
+        box_id = index.flat[np.arange(len(owner)) - np.repeat(np.cumsum(count) - count - index.start[rows], count)]
+        moving = np.arange(len(self.fixed) + 1, len(self.packed))
+        if len(moving):
+            owner = np.concatenate([owner, np.repeat(np.arange(len(rows)), len(moving))])
+            box_id = np.concatenate([box_id, np.tile(moving, len(rows))])
+        return owner, self._columns[:, box_id], int(count.sum())
 
 
 def _geom_name(model: mujoco.MjModel, geom: int) -> str:
@@ -334,16 +342,35 @@ def _geom_name(model: mujoco.MjModel, geom: int) -> str:
 
 
 class RayCaster:
-    """The range finder of SimConfig (beam count, field of view, range) against the walls and obstacles of a model."""
+    """The range finder of SimConfig (beam count, field of view, range) against the walls and obstacles of a model.
+
+    A scan of a few beams from one pose goes to MuJoCo's `mj_multiRay` (the same distances to rounding, a few
+    times faster than numpy for so few rays), unless the pose lies within a box or near one, where MuJoCo would
+    report the way out and the beam must read 0: there, and for many poses or beams, the numpy casts of Boxes.
+    """
 
     def __init__(self, model: mujoco.MjModel, config: SimConfig, height: float = RAY_HEIGHT):
         self.config = config
         self.beam_angles = config.beam_angles
         self.boxes = Boxes(model, height=height)
+        self._model = model
         # A few beams are cast one by one against the boxes of their cell and direction; a dense fan side by side.
-        if config.num_beams <= SPARSE_BEAMS:
+        self._sparse = config.num_beams <= SPARSE_BEAMS
+        if self._sparse:
             self._index = self.boxes.index(config.max_range, cell_size=_SPARSE_CELL, sectors=_SECTORS)
             self._cast = self.boxes.cast_beams
+            self._near = self.boxes.index(0.0, cell_size=_INSIDE_CELL)
+            # MuJoCo's rays read the poses of an MjData: the caster keeps its own, its mocap bodies (obstacles)
+            # following each scan's data when they move.
+            self._data = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, self._data)
+            self._version = -1
+            self._origin = np.array([0.0, 0.0, height])
+            self._directions = np.zeros((config.num_beams, 3))
+            self._geoms = np.zeros(config.num_beams, dtype=np.int32)
+            self._distances = np.zeros(config.num_beams)
+            self._groups = np.zeros(6, dtype=np.uint8)
+            self._groups[[WALL_GROUP, OBSTACLE_GROUP]] = 1
         else:
             self._index = self.boxes.index(config.max_range)
             self._cast = self.boxes.cast
@@ -358,4 +385,26 @@ class RayCaster:
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must have shape (B, 3), got {poses.shape}")
         self.boxes.refresh(data)
+        if self._sparse and self._version != self.boxes.version:
+            # The boxes moved since MuJoCo's copy of them was posed (by this scan's data or an earlier refresh).
+            self._data.qpos[:] = data.qpos
+            self._data.mocap_pos[:] = data.mocap_pos
+            self._data.mocap_quat[:] = data.mocap_quat
+            mujoco.mj_kinematics(self._model, self._data)
+            self._version = self.boxes.version
+        if self._sparse and len(poses) == 1:
+            x, y, yaw = (float(v) for v in poses[0])
+            if self.boxes.clear(self._near, x, y, 0.0):
+                return self._multi_ray(x, y, yaw)[None]
         return self._cast(self._index, poses, self.beam_angles, self.config.max_range)
+
+    def _multi_ray(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Ranges (num_beams,) from (x, y, yaw) by mj_multiRay, the origin outside every box."""
+        angles = yaw + self.beam_angles
+        self._directions[:, 0] = np.cos(angles)
+        self._directions[:, 1] = np.sin(angles)
+        self._origin[:2] = x, y
+        max_range = self.config.max_range
+        mujoco.mj_multiRay(self._model, self._data, self._origin, self._directions.ravel(), self._groups, 1, -1,
+                           self._geoms, self._distances, None, len(angles), max_range)
+        return np.where((self._geoms < 0) | (self._distances > max_range), max_range, self._distances)
