@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,8 @@ class MapSpec:
     """Occupancy probability below which a cell is free."""
     image: np.ndarray = dataclasses.field(repr=False)
     """Grey levels (H, W) in [0, 255], row 0 at the top of the image."""
+    defaulted: tuple[str, ...] = ()
+    """Keys the YAML left out, set to the ROS map_server defaults (MAP_SERVER_DEFAULTS)."""
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -44,18 +47,23 @@ class MapSpec:
     @property
     def occupancy(self) -> np.ndarray:
         """Occupancy probability per cell (map_server: p = (255 - grey) / 255, or grey / 255 if negate)."""
-        grey = self.image.astype(np.float64) / 255.0
+        return self._occupancy_of_grey[self.image]
+
+    @property
+    def _occupancy_of_grey(self) -> np.ndarray:
+        """Occupancy probability (256,) of each grey level: a lookup is faster than arithmetic on a large image."""
+        grey = np.arange(256) / 255.0
         return grey if self.negate else 1.0 - grey
 
     @functools.cached_property
     def free(self) -> np.ndarray:
         """True where the cell is free (drivable); unknown cells are not free. Read-only, computed once."""
-        return _read_only(self.occupancy < self.free_thresh)
+        return _read_only((self._occupancy_of_grey < self.free_thresh)[self.image])
 
     @functools.cached_property
     def occupied(self) -> np.ndarray:
         """True where the cell is occupied. Read-only, computed once."""
-        return _read_only(self.occupancy > self.occupied_thresh)
+        return _read_only((self._occupancy_of_grey > self.occupied_thresh)[self.image])
 
     def pixel_to_world(self, rows, cols) -> np.ndarray:
         """World (x, y) of cell centres; row 0 is the top of the image (largest y)."""
@@ -77,6 +85,14 @@ class MapSpec:
         rows = self.shape[0] - 1 - np.floor(v / self.resolution).astype(np.int64)
         return rows, cols
 
+    def edited(self, make_free: np.ndarray, make_occupied: np.ndarray) -> MapSpec:
+        """A copy whose cells in the masks (H, W) are free and occupied (grid cleaning); the files stay as they are."""
+        image = self.image.copy()
+        free_grey, occupied_grey = (0, 255) if self.negate else (255, 0)
+        image[make_free] = free_grey
+        image[make_occupied] = occupied_grey
+        return dataclasses.replace(self, image=image)
+
     def is_free(self, xy) -> np.ndarray:
         """True for world points that fall in free cells; points off the grid are not free."""
         rows, cols = self.world_to_pixel(xy)
@@ -92,7 +108,7 @@ def _read_only(array: np.ndarray) -> np.ndarray:
     return array
 
 
-_REQUIRED = {
+_KEYS = {
     "image": str,
     "resolution": (int, float),
     "origin": list,
@@ -100,6 +116,12 @@ _REQUIRED = {
     "occupied_thresh": (int, float),
     "free_thresh": (int, float),
 }
+MAP_SERVER_DEFAULTS = {"negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}
+"""What the ROS map_server assumes for the keys many published maps leave out."""
+
+_log = logging.getLogger(__name__)
+# Each map's note about assumed keys is said once per process, not once per load.
+_noted: set[Path] = set()
 
 
 def load_map(yaml_path) -> MapSpec:
@@ -113,7 +135,9 @@ def load_map(yaml_path) -> MapSpec:
         raise MapError(f"{yaml_path}: not valid YAML ({error})") from None
     if not isinstance(meta, dict):
         raise MapError(f"{yaml_path}: expected a mapping of map keys, got {type(meta).__name__}")
-    for key, kind in _REQUIRED.items():
+    defaulted = tuple(key for key in MAP_SERVER_DEFAULTS if key not in meta)
+    meta = {**{key: MAP_SERVER_DEFAULTS[key] for key in defaulted}, **meta}
+    for key, kind in _KEYS.items():
         if key not in meta:
             raise MapError(f"{yaml_path}: missing key '{key}'")
         if not isinstance(meta[key], kind) or (kind == (int, float) and isinstance(meta[key], bool)):
@@ -138,6 +162,10 @@ def load_map(yaml_path) -> MapSpec:
         raise MapError(f"{yaml_path}: image {image_path} cannot be read ({error})") from None
     if image.ndim != 2 or min(image.shape) < 8:
         raise MapError(f"{yaml_path}: image {image_path} is too small ({image.shape})")
+    if defaulted and yaml_path.resolve() not in _noted:
+        _noted.add(yaml_path.resolve())
+        _log.warning("%s: no %s in the YAML; using the ROS map_server defaults (%s)", yaml_path, ", ".join(defaulted),
+                     ", ".join(f"{key} {MAP_SERVER_DEFAULTS[key]}" for key in defaulted))
     return MapSpec(
         yaml_path=yaml_path.resolve(),
         image_path=image_path,
@@ -147,6 +175,7 @@ def load_map(yaml_path) -> MapSpec:
         occupied_thresh=float(meta["occupied_thresh"]),
         free_thresh=float(meta["free_thresh"]),
         image=image,
+        defaulted=defaulted,
     )
 
 
@@ -156,13 +185,7 @@ def save_map(yaml_path, free: np.ndarray, resolution: float, origin=(0.0, 0.0, 0
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     image_path = yaml_path.with_suffix(".png")
     Image.fromarray(np.where(free, 255, 0).astype(np.uint8)).save(image_path)
-    meta = {
-        "image": image_path.name,
-        "resolution": float(resolution),
-        "origin": [float(v) for v in origin],
-        "negate": 0,
-        "occupied_thresh": 0.65,
-        "free_thresh": 0.196,
-    }
+    meta = {"image": image_path.name, "resolution": float(resolution), "origin": [float(v) for v in origin],
+            **MAP_SERVER_DEFAULTS}
     yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
     return load_map(yaml_path)

@@ -12,12 +12,15 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from f1tenth_mj.assets import resolve_map
+from f1tenth_mj.grid_cleaning import Cleaning, CleaningLimits, drivable_ring
 from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.maps import MapError, MapSpec, load_map
 from f1tenth_mj.numeric_csv import read_number_table
 
 CSV_HEADER = "x_m, y_m, w_tr_right_m, w_tr_left_m"
 """Header of the race-track database center-line CSV (written after '# ')."""
+RACELINE_COLUMNS = "s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2"
+"""Columns of a racing-line CSV (TUM format) lying beside a map; only its x and y are read here."""
 
 EXTRACTED_SPACING = 0.1
 """Vertex spacing (m) of extracted center lines."""
@@ -25,13 +28,6 @@ SMOOTHING_CELLS = 2.0
 """Standard deviation, in grid cells, of the smoothing along an extracted center line."""
 STRAIGHT_CURVATURE = 0.1
 """Curvature (1/m) below which the center line counts as straight when the default start is chosen."""
-
-# Free cells connect through edges only, so a one-cell diagonal wall still separates two regions;
-# walls connect through corners as well (the dual connectivity).
-_FREE_CONNECTIVITY = ndimage.generate_binary_structure(2, 1)
-_WALL_CONNECTIVITY = ndimage.generate_binary_structure(2, 2)
-# A ring's hole must hold at least this share of the ring's own area (smaller holes are specks of noise).
-_MIN_HOLE_SHARE = 0.01
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -47,7 +43,11 @@ class Track:
     w_right: np.ndarray
     """Free width (N,) right of the center line at its vertices (m)."""
     map: MapSpec | None = None
-    """The occupancy grid the track lies in, if any."""
+    """The occupancy grid the track lies in (as cleaned), if any."""
+    cleaning: Cleaning | None = None
+    """What was cleaned from the grid before the center line was extracted; None if it was not extracted."""
+    direction_from: str = "default"
+    """What set the driving direction: "argument", the CSV file it follows (its name), or "default" (ccw)."""
 
     def __post_init__(self):
         for side in ("w_left", "w_right"):
@@ -64,6 +64,11 @@ class Track:
     def length(self) -> float:
         """Length of the center line (m)."""
         return self.centerline.length
+
+    @property
+    def direction(self) -> str:
+        """The driving direction: "ccw" (counter-clockwise) or "cw"."""
+        return "ccw" if _is_ccw(self.centerline.xy) else "cw"
 
     @property
     def start_pose(self) -> tuple[float, float, float]:
@@ -88,12 +93,14 @@ class Track:
 
     @classmethod
     def from_map(cls, map_or_path, direction: str | None = None, start=None, centerline_csv=None,
-                 name: str | None = None) -> Track:
+                 name: str | None = None, cleaning: CleaningLimits | None = CleaningLimits()) -> Track:
         """The track of a map: its center line extracted from the grid, or read from `centerline_csv`.
 
-        `direction` is "ccw" or "cw" (default: the CSV's order, else counter-clockwise); `start` (x, y)
-        puts s = 0 at its projection (default: the CSV's first point, else the world origin when it lies
-        on the track, as in maps recorded from the start line, else the middle of the longest straight).
+        `direction` is "ccw" or "cw"; `start` (x, y) puts s = 0 at its projection. Both default to those of
+        the line the track follows: `centerline_csv`, else a `<name>_centerline.csv` or `<name>_raceline.csv`
+        beside the map (as the race-track database ships), else counter-clockwise from the world origin when
+        it lies on the track (maps recorded from the start line), else from the middle of the longest
+        straight. `cleaning` limits the noise removed from the grid first (None: the grid as it is).
         """
         spec = map_or_path if isinstance(map_or_path, MapSpec) else load_map(map_or_path)
         if direction not in (None, "ccw", "cw"):
@@ -102,14 +109,24 @@ class Track:
         if centerline_csv is not None:
             xy, w_right, w_left = read_centerline_csv(centerline_csv)
             track = cls.from_centerline(xy, w_right, w_left, map=spec, name=name)
+            track = dataclasses.replace(track, direction_from="argument" if direction else Path(centerline_csv).name)
             return track._reordered(direction, start)
-        ring, outer, hole = _drivable_ring(spec)
-        walls = _RingWalls.of(spec, ring, outer, hole)
+        found = drivable_ring(spec, cleaning)
+        direction_from = "argument" if direction else "default"
+        reference = _reference_line(spec) if direction is None or start is None else None
+        if reference is not None:
+            path, xy = reference
+            if direction is None:
+                direction, direction_from = ("ccw" if _is_ccw(xy) else "cw"), path.name
+            start = xy[0] if start is None else start
+        direction = direction or "ccw"
+        walls = _RingWalls.of(found.map, found.ring, found.outer, found.hole)
         line = ClosedLine(walls.center_contour(), spacing=EXTRACTED_SPACING,
                           smoothing=SMOOTHING_CELLS * spec.resolution)
-        line = _oriented(line, direction or "ccw")
-        line = _started(line, _default_start(spec, ring, line) if start is None else start)
-        return cls(name, line, *walls.widths(line, hole_on_left=(direction or "ccw") == "ccw"), map=spec)
+        line = _oriented(line, direction)
+        line = _started(line, _default_start(found.map, found.ring, line) if start is None else start)
+        return cls(name, line, *walls.widths(line, hole_on_left=direction == "ccw"), map=found.map,
+                   cleaning=found.cleaning, direction_from=direction_from)
 
     def _reordered(self, direction: str | None, start) -> Track:
         """The same track driven in `direction` from the projection of `start` (None keeps either)."""
@@ -119,7 +136,7 @@ class Track:
         if line is self.centerline:
             return self
         w_left, w_right = self.w_left, self.w_right
-        if _is_ccw(line) != _is_ccw(self.centerline):
+        if _is_ccw(line.xy) != _is_ccw(self.centerline.xy):
             w_left, w_right = w_right, w_left
         w_left, w_right = _widths_onto(line, self.centerline.xy, w_left, w_right)
         return dataclasses.replace(self, centerline=line, w_left=w_left, w_right=w_right)
@@ -149,9 +166,21 @@ def read_centerline_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _map_name(spec: MapSpec) -> str:
-    """The map's YAML stem, or its folder's name for the built-in layout <name>/map.yaml."""
+    """The map's YAML stem less a "_map" suffix (the race-track database's <name>_map.yaml), or its folder's
+    name for the built-in layout <name>/map.yaml."""
     stem = spec.yaml_path.stem
-    return spec.yaml_path.parent.name if stem == "map" else stem
+    return spec.yaml_path.parent.name if stem == "map" else stem.removesuffix("_map")
+
+
+def _reference_line(spec: MapSpec) -> tuple[Path, np.ndarray] | None:
+    """(file, points (M, 2) in driving order) of the center-line or racing-line CSV beside the map, if any."""
+    folder, name = spec.yaml_path.parent, _map_name(spec)
+    center, race = folder / f"{name}_centerline.csv", folder / f"{name}_raceline.csv"
+    if center.is_file():
+        return center, read_centerline_csv(center)[0]
+    if race.is_file():
+        return race, read_number_table(race, ";", RACELINE_COLUMNS, "racing-line")[:, 1:3]
+    return None
 
 
 def _widths_onto(line: ClosedLine, xy: np.ndarray, w_left, w_right) -> tuple[np.ndarray, np.ndarray]:
@@ -161,15 +190,15 @@ def _widths_onto(line: ClosedLine, xy: np.ndarray, w_left, w_right) -> tuple[np.
             np.interp(line.s, s, w_right, period=line.length))
 
 
-def _is_ccw(line: ClosedLine) -> bool:
-    """Whether the line runs counter-clockwise (encloses a positive signed area)."""
-    x, y = line.xy.T
+def _is_ccw(xy: np.ndarray) -> bool:
+    """Whether the closed polygon through points (M, 2) runs counter-clockwise (encloses a positive signed area)."""
+    x, y = np.asarray(xy).T
     return float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0
 
 
 def _oriented(line: ClosedLine, direction: str) -> ClosedLine:
     """The line, reversed if needed to run counter-clockwise ("ccw") or clockwise ("cw")."""
-    if _is_ccw(line) == (direction == "ccw"):
+    if _is_ccw(line.xy) == (direction == "ccw"):
         return line
     return ClosedLine(np.roll(line.xy[::-1], 1, axis=0))
 
@@ -181,37 +210,6 @@ def _started(line: ClosedLine, start) -> ClosedLine:
         raise ValueError(f"start must be a point (x, y), got {start!r}")
     s0 = line.project(start[None]).s[0]
     return ClosedLine(line.point_at(line.s + s0))
-
-
-def _drivable_ring(spec: MapSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ring, outer, hole) masks: the largest free region with a hole, what lies outside it, its hole.
-
-    Regions that touch the image border are taken only when no enclosed one qualifies: on the race-track
-    database maps the free space outside the outer wall has a hole too (the whole track).
-    """
-    labels, count = ndimage.label(spec.free, structure=_FREE_CONNECTIVITY)
-    if count == 0:
-        raise MapError(f"{spec.yaml_path}: no closed track found (the map has no free cells)")
-    sizes = np.bincount(labels.ravel())[1:]
-    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
-    touches = np.isin(np.arange(1, count + 1), border)
-    boxes = ndimage.find_objects(labels)
-    for label in sorted(range(1, count + 1), key=lambda k: (touches[k - 1], -sizes[k - 1])):
-        rows, cols = boxes[label - 1]
-        window = (slice(max(rows.start - 1, 0), rows.stop + 1), slice(max(cols.start - 1, 0), cols.stop + 1))
-        region = labels[window] == label
-        # Padding joins everything outside the region's box into one piece of wall: the outside.
-        walls, _ = ndimage.label(np.pad(~region, 1, constant_values=True), structure=_WALL_CONNECTIVITY)
-        outside = walls[0, 0]
-        walls = walls[1:-1, 1:-1]
-        hole_sizes = np.bincount(walls.ravel(), minlength=outside + 1)
-        hole_sizes[[0, outside]] = 0
-        hole = int(np.argmax(hole_sizes))
-        if hole_sizes[hole] >= max(_MIN_HOLE_SHARE * sizes[label - 1], 4):
-            ring, outer, inner = (np.full(spec.shape, fill) for fill in (False, True, False))
-            ring[window], outer[window], inner[window] = region, walls == outside, walls == hole
-            return ring, outer, inner
-    raise MapError(f"{spec.yaml_path}: no closed track found (no free region encloses a hole)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -138,7 +138,9 @@ def test_obstacle_in_the_ring_narrows_its_side(tmp_path):
 def test_real_map_center_line_is_closed_free_and_widths_match_distance_transform(real_track, name):
     track = real_track(name)
     line, spec = track.centerline, track.map
-    assert _signed_area(line.xy) > 0
+    beside = REAL_MAPS[name].parent / f"{name}_centerline.csv"
+    expected = _signed_area(read_centerline_csv(beside)[0]) if beside.is_file() else 1.0
+    assert np.sign(_signed_area(line.xy)) == np.sign(expected)
     spacing = np.diff(np.append(line.s, line.length))
     np.testing.assert_allclose(spacing, spacing.mean(), rtol=0.02)
     assert np.linalg.norm(line.xy[0] - line.xy[-1]) == pytest.approx(spacing.mean(), rel=0.02)

@@ -1,0 +1,196 @@
+"""The drivable ring of an occupancy grid, found after cleaning the grid of the noise of SLAM maps.
+
+Maps made by SLAM on real cars carry specks and stray scan lines inside the free space, gaps in walls the
+laser saw through, and walls one cell thin. Before the ring is chosen, openings in walls narrower than
+`max_gap` that join two free regions are closed. Then, inside the ring, islands of wall that are small or
+thin everywhere are removed, and so are the thin parts of the walls that have the track on both sides
+(stray lines sticking out of a wall). The track is the largest free region that encloses a hole (the infield).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy import ndimage
+from skimage import morphology
+
+from f1tenth_mj.maps import MapError, MapSpec
+
+FREE_CONNECTIVITY = ndimage.generate_binary_structure(2, 1)
+"""Free cells connect through edges only, so a one-cell diagonal wall still separates two regions."""
+WALL_CONNECTIVITY = ndimage.generate_binary_structure(2, 2)
+"""Walls connect through corners as well (the dual connectivity)."""
+# A ring's hole must hold at least this share of the ring's own area (smaller holes are specks of noise).
+_MIN_HOLE_SHARE = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class CleaningLimits:
+    """How much noise cleaning removes from a grid; lengths in metres."""
+
+    max_gap: float = 0.3
+    """Widest opening in a wall that is closed (narrower than the car, so never a way through)."""
+    max_speck_area: float = 0.02
+    """Islands of wall inside the track smaller than this (m^2, a 0.14 m square) are specks, removed."""
+    max_line_width: float = 0.1
+    """Wall this thin with the track on both sides is a stray scan line, removed whatever its length."""
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{field.name} must be a non-negative number of metres, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cleaning:
+    """What cleaning changed in a grid before its ring was chosen."""
+
+    limits: CleaningLimits
+    gaps_closed: int
+    """Openings in walls closed (free passages narrower than max_gap between two free regions)."""
+    specks_removed: int
+    """Small islands of wall (or unknown) inside the track, now free."""
+    stray_lines_removed: int
+    """Thin islands inside the track, and thin pieces of wall with the track on both sides, now free."""
+    cells_closed: int
+    """Free cells turned to wall."""
+    cells_freed: int
+    """Wall or unknown cells turned free."""
+
+    def summary(self) -> dict:
+        """The counts and limits as a JSON-ready dict."""
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class Ring:
+    """The drivable ring of a map: masks (H, W) over the cleaned grid."""
+
+    map: MapSpec
+    """The map as cleaned (its free and occupied cells are those the ring was found in)."""
+    ring: np.ndarray
+    """Free cells of the track."""
+    outer: np.ndarray
+    """Everything outside the ring's outer wall, the wall included."""
+    hole: np.ndarray
+    """The infield the ring goes around, its wall included."""
+    cleaning: Cleaning | None
+    """What was cleaned; None when the grid was taken as it is."""
+
+
+def drivable_ring(spec: MapSpec, limits: CleaningLimits | None = CleaningLimits()) -> Ring:
+    """The ring of free cells that forms the track, after cleaning the grid (limits None: as it is).
+
+    Raises MapError naming the map, where its largest free region lies and what was cleaned, when no ring remains.
+    """
+    if limits is None:
+        return Ring(spec, *_ring(spec, spec.free, None), None)
+    free = spec.free
+    gaps, gap_count = _passages(free, _cells(limits.max_gap / 2, spec))
+    free = free & ~gaps
+    note = f" (after closing {gap_count} gaps in walls up to {limits.max_gap} m)"
+    specks, lines, speck_count, line_count = _noise(spec, *_ring(spec, free, note), limits)
+    freed = specks | lines
+    cleaned = spec.edited(make_free=freed, make_occupied=gaps)
+    cleaning = Cleaning(limits, gap_count, speck_count, line_count, int(gaps.sum()), int(freed.sum()))
+    return Ring(cleaned, *_ring(cleaned, free | freed, note), cleaning)
+
+
+def _cells(length: float, spec: MapSpec) -> int:
+    """A length (m) in whole cells of the map."""
+    return int(round(length / spec.resolution))
+
+
+def _passages(free: np.ndarray, radius: int) -> tuple[np.ndarray, int]:
+    """Free cells of the passages narrower than 2 radius + 1 cells that join two wider free regions, and their count."""
+    if radius < 1:
+        return np.zeros_like(free), 0
+    wide = ndimage.binary_opening(free, structure=morphology.disk(radius))
+    narrow, count = ndimage.label(free & ~wide, structure=FREE_CONNECTIVITY)
+    regions, _ = ndimage.label(wide, structure=FREE_CONNECTIVITY)
+    # (narrow piece, wide region) for every pair of edge neighbours.
+    pairs = [np.stack([narrow[a][touch], regions[b][touch]], axis=1)
+             for a, b in _NEIGHBOURS for touch in [(narrow[a] > 0) & (regions[b] > 0)]]
+    pairs = np.unique(np.concatenate(pairs), axis=0)
+    joining = np.flatnonzero(np.bincount(pairs[:, 0], minlength=count + 1) >= 2)
+    return np.isin(narrow, joining), len(joining)
+
+
+# Slices of a grid and of its neighbours one cell down, up, right and left.
+_NEIGHBOURS = [
+    ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+    ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+    ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+    ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+]
+
+
+def _noise(spec: MapSpec, ring: np.ndarray, outer: np.ndarray, hole: np.ndarray, limits: CleaningLimits):
+    """(specks, lines, speck count, line count): the cells inside or sticking into the ring that are noise."""
+    blocked = ~ring
+    radius = _cells(limits.max_line_width / 2, spec)
+    if radius >= 1:
+        # Off the grid counts as thick wall: a wall along the image border is not thin.
+        thick = ndimage.binary_opening(np.pad(blocked, radius, constant_values=True),
+                                       structure=morphology.disk(radius))[radius:-radius, radius:-radius] & blocked
+    else:
+        thick = blocked
+    islands = blocked & ~outer & ~hole
+    pieces, count = ndimage.label(islands, structure=WALL_CONNECTIVITY)
+    max_cells = limits.max_speck_area / spec.resolution**2
+    small = np.bincount(pieces.ravel(), minlength=count + 1) < max_cells
+    thin = ~small & (np.bincount(pieces[thick], minlength=count + 1) == 0)
+    small[0] = thin[0] = False
+    specks, island_lines = small[pieces], thin[pieces]
+    # Thin wall that sticks into the track (small pieces are bumps: specks too); an infield that is a thin
+    # line everywhere is still the infield.
+    kept = hole if not (thick & hole).any() else np.zeros_like(hole)
+    sticking = blocked & ~thick & ~islands & ~kept
+    spurs, _ = ndimage.label(sticking, structure=WALL_CONNECTIVITY)
+    touching = np.unique(spurs[ndimage.binary_dilation(ring, FREE_CONNECTIVITY) & (spurs > 0)])
+    bumps = np.bincount(spurs.ravel())[touching] < max_cells
+    specks |= np.isin(spurs, touching[bumps])
+    lines = island_lines | np.isin(spurs, touching[~bumps])
+    return specks, lines, int(small.sum() + bumps.sum()), int(thin.sum() + (~bumps).sum())
+
+
+def _ring(spec: MapSpec, free: np.ndarray, note: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ring, outer, hole) masks: the largest free region with a hole, what lies outside it, its hole.
+
+    Regions that touch the image border are taken only when no enclosed one qualifies: on the race-track
+    database maps the free space outside the outer wall has a hole too (the whole track).
+    """
+    note = note or ""
+    labels, count = ndimage.label(free, structure=FREE_CONNECTIVITY)
+    if count == 0:
+        raise MapError(f"{spec.yaml_path}: no closed track found (the map has no free cells{note})")
+    sizes = np.bincount(labels.ravel())[1:]
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    touches = np.isin(np.arange(1, count + 1), border)
+    boxes = ndimage.find_objects(labels)
+    for label in sorted(range(1, count + 1), key=lambda k: (touches[k - 1], -sizes[k - 1])):
+        rows, cols = boxes[label - 1]
+        window = (slice(max(rows.start - 1, 0), rows.stop + 1), slice(max(cols.start - 1, 0), cols.stop + 1))
+        region = labels[window] == label
+        # Padding joins everything outside the region's box into one piece of wall: the outside.
+        walls, _ = ndimage.label(np.pad(~region, 1, constant_values=True), structure=WALL_CONNECTIVITY)
+        outside = walls[0, 0]
+        walls = walls[1:-1, 1:-1]
+        hole_sizes = np.bincount(walls.ravel(), minlength=outside + 1)
+        hole_sizes[[0, outside]] = 0
+        hole = int(np.argmax(hole_sizes))
+        if hole_sizes[hole] >= max(_MIN_HOLE_SHARE * sizes[label - 1], 4):
+            ring, outer, inner = (np.full(spec.shape, fill) for fill in (False, True, False))
+            ring[window], outer[window], inner[window] = region, walls == outside, walls == hole
+            return ring, outer, inner
+    largest = int(np.argmax(sizes))
+    rows, cols = boxes[largest]
+    corners = spec.pixel_to_world(np.array([rows.stop - 1, rows.start]), np.array([cols.start, cols.stop - 1]))
+    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
+    raise MapError(
+        f"{spec.yaml_path}: no closed track found: no free region encloses a hole{note}; the largest, "
+        f"{sizes[largest] * spec.resolution**2:.1f} m^2 over x {x0:.1f}..{x1:.1f} m, y {y0:.1f}..{y1:.1f} m, "
+        f"goes around no infield (a wall open wider than the gaps closed joins it to the outside, or it has none)"
+    )
