@@ -26,7 +26,7 @@ from f1tenth_mj.planners.waypoint_follower import WaypointFollower, Waypoints
 from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
 from f1tenth_mj.sim import make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
-from f1tenth_mj.sim.obstacles import sample_obstacles, sample_waypoint_obstacles
+from f1tenth_mj.sim.obstacles import check_capacity, sample_obstacles, sample_waypoint_obstacles
 from f1tenth_mj.track import Track, load_track
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -350,6 +350,8 @@ def make_environment(
         config = dataclasses.replace(config, num_beams=num_beams)
     lookahead = preset.lookahead if lookahead is None else lookahead
     course = load_course(str(track), params)
+    if obstacles and preset.obstacle_rule != "waypoints":
+        check_capacity(course.track, config.num_obstacles[1], size=config.obstacle_size, min_gap=preset.obstacle_min_gap)
     sim = make_simulator(simulator, course.track, params, config)
     if preset.follower == "waypoints" or preset.obstacle_rule == "waypoints":
         waypoints = waypoints or Waypoints.from_raceline(course.mincurve, preset.waypoint_spacing)

@@ -21,6 +21,9 @@ FREE_CONNECTIVITY = ndimage.generate_binary_structure(2, 1)
 """Free cells connect through edges only, so a one-cell diagonal wall still separates two regions."""
 WALL_CONNECTIVITY = ndimage.generate_binary_structure(2, 2)
 """Walls connect through corners as well (the dual connectivity)."""
+# Islands of wall shorter than this (m) that separate nothing are noise to the search for gaps (a wall broken
+# into such pieces has openings wider than the gaps closed anyway).
+_SHORT_WALL = 1.0
 # A ring's hole must hold at least this share of the ring's own area (smaller holes are specks of noise).
 _MIN_HOLE_SHARE = 0.01
 
@@ -88,7 +91,7 @@ def drivable_ring(spec: MapSpec, limits: CleaningLimits | None = CleaningLimits(
     if limits is None:
         return Ring(spec, *_ring(spec, spec.free, None), None)
     free = spec.free
-    gaps, gap_count = _passages(free, _cells(limits.max_gap / 2, spec))
+    gaps, gap_count = _gaps(free, _cells(limits.max_gap / 2, spec), _cells(_SHORT_WALL, spec))
     free = free & ~gaps
     note = f" (after closing {gap_count} gaps in walls up to {limits.max_gap} m)"
     specks, lines, speck_count, line_count = _noise(spec, *_ring(spec, free, note), limits)
@@ -103,19 +106,48 @@ def _cells(length: float, spec: MapSpec) -> int:
     return int(round(length / spec.resolution))
 
 
-def _passages(free: np.ndarray, radius: int) -> tuple[np.ndarray, int]:
-    """Free cells of the passages narrower than 2 radius + 1 cells that join two wider free regions, and their count."""
+def _gaps(free: np.ndarray, radius: int, short_cells: int) -> tuple[np.ndarray, int]:
+    """Free cells (H, W) that cut the openings narrower than 2 radius + 1 cells between free regions, and their count.
+
+    The cores of the free regions (the free cells more than radius cells from any wall, islands of wall shorter
+    than short_cells that separate nothing filled in first, so that noise does not split a region) each claim the free cells
+    nearest them; where two claims meet is a cut, one cell wide. Only the cuts with, on two sides, cells that
+    still reach their own cores stay: the seam across a gap in a wall does, one inside a pocket does not.
+    """
+    none = np.zeros_like(free)
     if radius < 1:
-        return np.zeros_like(free), 0
-    wide = ndimage.binary_opening(free, structure=morphology.disk(radius))
-    narrow, count = ndimage.label(free & ~wide, structure=FREE_CONNECTIVITY)
-    regions, _ = ndimage.label(wide, structure=FREE_CONNECTIVITY)
-    # (narrow piece, wide region) for every pair of edge neighbours.
-    pairs = [np.stack([narrow[a][touch], regions[b][touch]], axis=1)
-             for a, b in _NEIGHBOURS for touch in [(narrow[a] > 0) & (regions[b] > 0)]]
+        return none, 0
+    regions, _ = ndimage.label(free, structure=FREE_CONNECTIVITY)
+    walls, count = ndimage.label(~free, structure=WALL_CONNECTIVITY)
+    border = np.unique(np.concatenate([walls[0], walls[-1], walls[:, 0], walls[:, -1]]))
+    extent = np.array([0] + [max(r.stop - r.start, c.stop - c.start) for r, c in ndimage.find_objects(walls)])
+    lone = (_regions_touched(walls, count, regions) == 1) & (extent < short_cells)
+    lone[border] = False
+    cores, count_cores = ndimage.label(ndimage.binary_erosion(free | lone[walls], structure=morphology.disk(radius)),
+                                       structure=FREE_CONNECTIVITY)
+    if count_cores < 2:
+        return none, 0
+    nearest = ndimage.distance_transform_edt(cores == 0, return_distances=False, return_indices=True)
+    owner = np.where(free, cores[nearest[0], nearest[1]], 0)
+    cut = none.copy()
+    for a, b in _NEIGHBOURS:
+        cut[a] |= (owner[b] > 0) & (owner[a] > owner[b])
+    pieces, count = ndimage.label(cut, structure=WALL_CONNECTIVITY)
+    regions, _ = ndimage.label(free & ~cut, structure=FREE_CONNECTIVITY)
+    # A cell beside a cut counts for its owner only if it still reaches that owner's core.
+    core_region = np.zeros(count_cores + 1, regions.dtype)
+    core_region[cores[cores > 0]] = regions[cores > 0]
+    claimed = np.where(core_region[owner] == regions, owner, 0)
+    apart = np.flatnonzero(_regions_touched(pieces, count, claimed) >= 2)
+    return np.isin(pieces, apart), len(apart)
+
+
+def _regions_touched(pieces: np.ndarray, count: int, regions: np.ndarray) -> np.ndarray:
+    """How many labelled regions (H, W) each of the `count` labelled pieces (H, W) touches through an edge; (count + 1,)."""
+    pairs = [np.stack([pieces[a][touch], regions[b][touch]], axis=1)
+             for a, b in _NEIGHBOURS for touch in [(pieces[a] > 0) & (regions[b] > 0)]]
     pairs = np.unique(np.concatenate(pairs), axis=0)
-    joining = np.flatnonzero(np.bincount(pairs[:, 0], minlength=count + 1) >= 2)
-    return np.isin(narrow, joining), len(joining)
+    return np.bincount(pairs[:, 0], minlength=count + 1)
 
 
 # Slices of a grid and of its neighbours one cell down, up, right and left.

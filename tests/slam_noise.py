@@ -32,7 +32,12 @@ def slam_image(free: np.ndarray, rng: np.random.Generator, resolution: float = 0
     inner, edge = np.argwhere(to_wall > 3), np.argwhere(free & (to_wall < 1.5))
     pick = lambda cells, count: cells[rng.choice(len(cells), count, replace=False)]  # noqa: E731
     half = gap_cells // 2
-    for row, col in pick(edge, gaps):
+    # Gaps at least 2 m apart: two close together make one opening wider than each.
+    apart: list[np.ndarray] = []
+    for cell in edge[rng.permutation(len(edge))]:
+        if len(apart) < gaps and all(np.hypot(*(cell - other)) * resolution > 2.0 for other in apart):
+            apart.append(cell)
+    for row, col in apart:
         window = image[max(row - half, 0): row + half + 1, max(col - half, 0): col + half + 1]
         window[window == OCCUPIED] = FREE
     for row, col in pick(inner, specks):

@@ -245,4 +245,9 @@ def _within_margin(track, line: ClosedLine, half_width: float, tries: int = 3) -
                     for sign, over in ((-1.0, left_over), (1.0, right_over)))
         heading = track.centerline.heading_at(track.centerline.project(line.xy).s)
         line = ClosedLine(line.xy + shift[:, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1))
-    raise RuntimeError(f"could not keep the racing line {half_width} m from the track edges")
+    over = np.maximum(*_overshoot(track, line.xy, half_width))
+    worst = int(np.argmax(over))
+    at = track.centerline.project(line.xy[worst]).s
+    raise ValueError(f"could not keep the racing line {half_width} m from the track edges: it stays "
+                     f"{over[worst]:.3f} m too close at s={at:.2f} m of the center line, where the track is "
+                     f"{sum(track.width_at(at)):.3f} m wide (a smaller vehicle_width may fit)")
