@@ -2,9 +2,10 @@
 
 Maps made by SLAM on real cars carry specks and stray scan lines inside the free space, gaps in walls the
 laser saw through, and walls one cell thin. Before the ring is chosen, openings in walls narrower than
-`max_gap` that join two free regions are closed. Then, inside the ring, islands of wall that are small or
-thin everywhere are removed, and so are the thin parts of the walls that have the track on both sides
-(stray lines sticking out of a wall). The track is the largest free region that encloses a hole (the infield).
+`max_gap` that join two free regions are closed; then the pieces of wall that separate nothing (free space of
+one region all round them) are removed when they are small (specks) or thin and short (stray scan lines, in
+the free space or sticking out of a wall). The track is the largest free region that encloses a hole (the
+infield).
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ WALL_CONNECTIVITY = ndimage.generate_binary_structure(2, 2)
 # Islands of wall shorter than this (m) that separate nothing are noise to the search for gaps (a wall broken
 # into such pieces has openings wider than the gaps closed anyway).
 _SHORT_WALL = 1.0
-# A ring's hole must hold at least this share of the ring's own area (smaller holes are specks of noise).
+# A ring's hole must hold at least this share of the ring's own area, or span this share of its extent
+# (smaller holes are specks of noise).
 _MIN_HOLE_SHARE = 0.01
+_MIN_HOLE_SPAN = 0.25
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,9 +38,11 @@ class CleaningLimits:
     max_gap: float = 0.3
     """Widest opening in a wall that is closed (narrower than the car, so never a way through)."""
     max_speck_area: float = 0.02
-    """Islands of wall inside the track smaller than this (m^2, a 0.14 m square) are specks, removed."""
+    """Pieces of wall (or unknown) smaller than this (m^2, a 0.14 m square) that separate nothing are specks, removed."""
     max_line_width: float = 0.1
-    """Wall this thin with the track on both sides is a stray scan line, removed whatever its length."""
+    """Wall this thin that separates nothing is a stray scan line, removed up to max_line_length."""
+    max_line_length: float = 3.0
+    """Longest stray line removed; a thin wall longer than this stays even where nothing lies behind it."""
 
     def __post_init__(self):
         for field in dataclasses.fields(self):
@@ -54,9 +59,9 @@ class Cleaning:
     gaps_closed: int
     """Openings in walls closed (free passages narrower than max_gap between two free regions)."""
     specks_removed: int
-    """Small islands of wall (or unknown) inside the track, now free."""
+    """Small pieces of wall or unknown that separated nothing (in the free space, or bumps on a wall), now free."""
     stray_lines_removed: int
-    """Thin islands inside the track, and thin pieces of wall with the track on both sides, now free."""
+    """Thin, short pieces of wall that separated nothing (floating, or sticking out of a wall), now free."""
     cells_closed: int
     """Free cells turned to wall."""
     cells_freed: int
@@ -93,12 +98,13 @@ def drivable_ring(spec: MapSpec, limits: CleaningLimits | None = CleaningLimits(
     free = spec.free
     gaps, gap_count = _gaps(free, _cells(limits.max_gap / 2, spec), _cells(_SHORT_WALL, spec))
     free = free & ~gaps
-    note = f" (after closing {gap_count} gaps in walls up to {limits.max_gap} m)"
-    specks, lines, speck_count, line_count = _noise(spec, *_ring(spec, free, note), limits)
-    freed = specks | lines
-    cleaned = spec.edited(make_free=freed, make_occupied=gaps)
-    cleaning = Cleaning(limits, gap_count, speck_count, line_count, int(gaps.sum()), int(freed.sum()))
-    return Ring(cleaned, *_ring(cleaned, free | freed, note), cleaning)
+    specks, lines, speck_count, line_count = _noise(free, spec, limits)
+    free = free | specks | lines
+    cleaned = spec.edited(make_free=specks | lines, make_occupied=gaps)
+    cleaning = Cleaning(limits, gap_count, speck_count, line_count, int(gaps.sum()), int((specks | lines).sum()))
+    note = (f" (after closing {gap_count} gaps in walls up to {limits.max_gap} m and removing {speck_count} specks "
+            f"and {line_count} stray lines)")
+    return Ring(cleaned, *_ring(cleaned, free, note), cleaning)
 
 
 def _cells(length: float, spec: MapSpec) -> int:
@@ -109,9 +115,9 @@ def _cells(length: float, spec: MapSpec) -> int:
 def _gaps(free: np.ndarray, radius: int, short_cells: int) -> tuple[np.ndarray, int]:
     """Free cells (H, W) that cut the openings narrower than 2 radius + 1 cells between free regions, and their count.
 
-    The cores of the free regions (the free cells more than radius cells from any wall, islands of wall shorter
-    than short_cells that separate nothing filled in first, so that noise does not split a region) each claim the free cells
-    nearest them; where two claims meet is a cut, one cell wide. Only the cuts with, on two sides, cells that
+    The cores of the free regions (the free cells more than radius cells from any wall, once the pieces of wall
+    shorter than short_cells that separate nothing are filled in, so that noise does not split a region) each
+    claim the free cells nearest them; where two claims meet is a cut, one cell wide. Only the cuts with, on two sides, cells that
     still reach their own cores stay: the seam across a gap in a wall does, one inside a pocket does not.
     """
     none = np.zeros_like(free)
@@ -119,10 +125,7 @@ def _gaps(free: np.ndarray, radius: int, short_cells: int) -> tuple[np.ndarray, 
         return none, 0
     regions, _ = ndimage.label(free, structure=FREE_CONNECTIVITY)
     walls, count = ndimage.label(~free, structure=WALL_CONNECTIVITY)
-    border = np.unique(np.concatenate([walls[0], walls[-1], walls[:, 0], walls[:, -1]]))
-    extent = np.array([0] + [max(r.stop - r.start, c.stop - c.start) for r, c in ndimage.find_objects(walls)])
-    lone = (_regions_touched(walls, count, regions) == 1) & (extent < short_cells)
-    lone[border] = False
+    lone = _lone(walls, count, regions) & (_extents(walls) < short_cells)
     cores, count_cores = ndimage.label(ndimage.binary_erosion(free | lone[walls], structure=morphology.disk(radius)),
                                        structure=FREE_CONNECTIVITY)
     if count_cores < 2:
@@ -143,7 +146,7 @@ def _gaps(free: np.ndarray, radius: int, short_cells: int) -> tuple[np.ndarray, 
 
 
 def _regions_touched(pieces: np.ndarray, count: int, regions: np.ndarray) -> np.ndarray:
-    """How many labelled regions (H, W) each of the `count` labelled pieces (H, W) touches through an edge; (count + 1,)."""
+    """How many labelled regions (H, W) each of `count` labelled pieces (H, W) touches through an edge; (count + 1,)."""
     pairs = [np.stack([pieces[a][touch], regions[b][touch]], axis=1)
              for a, b in _NEIGHBOURS for touch in [(pieces[a] > 0) & (regions[b] > 0)]]
     pairs = np.unique(np.concatenate(pairs), axis=0)
@@ -159,33 +162,54 @@ _NEIGHBOURS = [
 ]
 
 
-def _noise(spec: MapSpec, ring: np.ndarray, outer: np.ndarray, hole: np.ndarray, limits: CleaningLimits):
-    """(specks, lines, speck count, line count): the cells inside or sticking into the ring that are noise."""
-    blocked = ~ring
-    radius = _cells(limits.max_line_width / 2, spec)
-    if radius >= 1:
-        # Off the grid counts as thick wall: a wall along the image border is not thin.
-        thick = ndimage.binary_opening(np.pad(blocked, radius, constant_values=True),
-                                       structure=morphology.disk(radius))[radius:-radius, radius:-radius] & blocked
-    else:
-        thick = blocked
-    islands = blocked & ~outer & ~hole
-    pieces, count = ndimage.label(islands, structure=WALL_CONNECTIVITY)
+def _noise(free: np.ndarray, spec: MapSpec, limits: CleaningLimits):
+    """(specks, lines, speck count, line count): non-free pieces that separate nothing and are small, or thin and short."""
+    blocked = ~free
+    regions, _ = ndimage.label(free, structure=FREE_CONNECTIVITY)
     max_cells = limits.max_speck_area / spec.resolution**2
-    small = np.bincount(pieces.ravel(), minlength=count + 1) < max_cells
-    thin = ~small & (np.bincount(pieces[thick], minlength=count + 1) == 0)
-    small[0] = thin[0] = False
-    specks, island_lines = small[pieces], thin[pieces]
-    # Thin wall that sticks into the track (small pieces are bumps: specks too); an infield that is a thin
-    # line everywhere is still the infield.
-    kept = hole if not (thick & hole).any() else np.zeros_like(hole)
-    sticking = blocked & ~thick & ~islands & ~kept
-    spurs, _ = ndimage.label(sticking, structure=WALL_CONNECTIVITY)
-    touching = np.unique(spurs[ndimage.binary_dilation(ring, FREE_CONNECTIVITY) & (spurs > 0)])
-    bumps = np.bincount(spurs.ravel())[touching] < max_cells
-    specks |= np.isin(spurs, touching[bumps])
-    lines = island_lines | np.isin(spurs, touching[~bumps])
-    return specks, lines, int(small.sum() + bumps.sum()), int(thin.sum() + (~bumps).sum())
+    walls, count = ndimage.label(blocked, structure=WALL_CONNECTIVITY)
+    islands = _lone(walls, count, regions) & (np.bincount(walls.ravel(), minlength=count + 1) < max_cells)
+    thin = _thin(blocked, regions, _cells(limits.max_line_width / 2, spec))
+    pieces, count = ndimage.label(thin & ~islands[walls], structure=WALL_CONNECTIVITY)
+    loose = _lone(pieces, count, regions) & (_extents(pieces) <= limits.max_line_length / spec.resolution)
+    bumps = loose & (np.bincount(pieces.ravel(), minlength=count + 1) < max_cells)
+    lines = loose & ~bumps
+    return (islands[walls] | bumps[pieces], lines[pieces], int(islands.sum() + bumps.sum()), int(lines.sum()))
+
+
+def _thin(blocked: np.ndarray, regions: np.ndarray, radius: int) -> np.ndarray:
+    """Non-free cells (H, W) thinner than 2 radius + 1 cells as seen from a free region beside them.
+
+    Seen from one region, every other region counts as wall: a one-cell wall between two regions is thick from
+    both sides, a line sticking out of it into one region is thin.
+    """
+    thin = np.zeros_like(blocked)
+    if radius < 1:
+        return thin
+    disk = morphology.disk(radius)
+    boxes = ndimage.find_objects(regions)
+    sizes = np.bincount(regions.ravel())
+    for label, box in enumerate(boxes, start=1):
+        if box is None or sizes[label] < disk.size:
+            continue  # no disk of free space fits: nothing in it can be told thin
+        window = tuple(slice(max(b.start - radius - 1, 0), b.stop + radius + 1) for b in box)
+        # Off the grid counts as wall too: a wall along the image border is not thin.
+        other = np.pad(regions[window] != label, radius, constant_values=True)
+        thick = ndimage.binary_opening(other, structure=disk)[radius:-radius, radius:-radius]
+        thin[window] |= blocked[window] & ~thick
+    return thin
+
+
+def _extents(pieces: np.ndarray) -> np.ndarray:
+    """The longer side (cells) of each labelled piece's bounding box; (count + 1,), 0 for the background."""
+    return np.array([0] + [max(r.stop - r.start, c.stop - c.start) for r, c in ndimage.find_objects(pieces)])
+
+
+def _lone(pieces: np.ndarray, count: int, regions: np.ndarray) -> np.ndarray:
+    """Which of `count` labelled pieces (H, W) touch exactly one free region and not the image border; (count + 1,)."""
+    lone = _regions_touched(pieces, count, regions) == 1
+    lone[np.unique(np.concatenate([pieces[0], pieces[-1], pieces[:, 0], pieces[:, -1]]))] = False
+    return lone
 
 
 def _ring(spec: MapSpec, free: np.ndarray, note: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,7 +237,11 @@ def _ring(spec: MapSpec, free: np.ndarray, note: str | None) -> tuple[np.ndarray
         hole_sizes = np.bincount(walls.ravel(), minlength=outside + 1)
         hole_sizes[[0, outside]] = 0
         hole = int(np.argmax(hole_sizes))
-        if hole_sizes[hole] >= max(_MIN_HOLE_SHARE * sizes[label - 1], 4):
+        rows, cols = np.nonzero(walls == hole)
+        hole_extent = max(np.ptp(rows), np.ptp(cols)) + 1 if len(rows) else 0
+        # An infield drawn as one thin line holds little area but spans much of the ring.
+        if hole_sizes[hole] >= 4 and (hole_sizes[hole] >= _MIN_HOLE_SHARE * sizes[label - 1]
+                                      or hole_extent >= _MIN_HOLE_SPAN * max(region.shape)):
             ring, outer, inner = (np.full(spec.shape, fill) for fill in (False, True, False))
             ring[window], outer[window], inner[window] = region, walls == outside, walls == hole
             return ring, outer, inner
@@ -224,5 +252,5 @@ def _ring(spec: MapSpec, free: np.ndarray, note: str | None) -> tuple[np.ndarray
     raise MapError(
         f"{spec.yaml_path}: no closed track found: no free region encloses a hole{note}; the largest, "
         f"{sizes[largest] * spec.resolution**2:.1f} m^2 over x {x0:.1f}..{x1:.1f} m, y {y0:.1f}..{y1:.1f} m, "
-        f"goes around no infield (a wall open wider than the gaps closed joins it to the outside, or it has none)"
+        f"goes around no infield (a wall across it, or a gap wider than those closed to the space behind a wall)"
     )
