@@ -10,6 +10,7 @@ import numpy as np
 
 from f1tenth_mj import scene
 from f1tenth_mj.cli import HelpFormatter
+from f1tenth_mj.grid_cleaning import CleaningLimits
 from f1tenth_mj.plan.mincurv import clearance
 from f1tenth_mj.plan.raceline import SAFETY_MARGIN, centerline_plan, plan_raceline
 from f1tenth_mj.plan.speed import SpeedLimits
@@ -32,8 +33,16 @@ def main() -> None:
     parser.add_argument("map", metavar="MAP_OR_NAME", help="map YAML path or built-in track name")
     parser.add_argument("--out", type=Path, required=True, help="folder to write the outputs into")
     parser.add_argument("--centerline", type=Path, help="center-line CSV (race-track database format) to use instead of extracting")
-    parser.add_argument("--direction", choices=("ccw", "cw"), help="driving direction (default: the CSV's, else ccw)")
-    parser.add_argument("--start", type=parse_point, help="start point X,Y (m); s = 0 at its projection")
+    parser.add_argument("--direction", choices=("ccw", "cw"),
+                        help="driving direction (default: that of the center-line or racing-line CSV given or "
+                             "beside the map, else ccw)")
+    parser.add_argument("--start", type=parse_point,
+                        help="start point X,Y (m); s = 0 at its projection (default: the CSV's first point, else "
+                             "the world origin if on the track, else the middle of the longest straight)")
+    parser.add_argument("--max-gap", type=float, default=CleaningLimits().max_gap,
+                        help="widest opening in a wall (m) closed before the track is extracted")
+    parser.add_argument("--no-clean", action="store_true",
+                        help="extract the track from the grid as it is (no gaps closed, no specks or stray lines removed)")
     params = VehicleParams()
     parser.add_argument("--v-max", type=float, default=params.max_speed, help="speed limit of the profiles (m/s)")
     parser.add_argument("--a-max", type=float, default=params.max_lateral_accel,
@@ -43,7 +52,9 @@ def main() -> None:
     args = parser.parse_args()
 
     try:
-        track = load_track(args.map, direction=args.direction, start=args.start, centerline_csv=args.centerline)
+        cleaning = None if args.no_clean else CleaningLimits(max_gap=args.max_gap)
+        track = load_track(args.map, direction=args.direction, start=args.start, centerline_csv=args.centerline,
+                           cleaning=cleaning)
         spec = scene.track_spec(track)
         spec.compile()  # fail here, not in whoever loads track.xml
         limits = SpeedLimits.from_params(params, v_max=args.v_max, a_max=args.a_max)
@@ -75,6 +86,10 @@ def main() -> None:
     width = track.w_left + track.w_right
     summary = {
         "track": track.name,
+        "direction": track.direction,
+        "direction_from": track.direction_from,
+        "map_defaults": list(track.map.defaulted),
+        "cleaning": track.cleaning.summary() if track.cleaning else None,
         "centerline_length_m": round(track.length, 3),
         "min_width_m": round(float(width.min()), 3),
         "max_width_m": round(float(width.max()), 3),

@@ -70,6 +70,7 @@ def test_writes_the_racing_line_and_its_summary(tmp_path):
     (["oval_small", "--centerline", "missing.csv"], "center-line file not found"),
     (["oval_small", "--start", "1;2"], "expected X,Y"),
     (["oval_small", "--direction", "up"], "invalid choice"),
+    (["oval_small", "--max-gap", "-1"], "max_gap must be a non-negative number"),
 ])
 def test_bad_input_gives_a_clear_error(build_track, monkeypatch, capsys, tmp_path, args, message):
     monkeypatch.setattr(sys, "argv", ["build_track.py", *args, "--out", str(tmp_path / "out")])
@@ -78,3 +79,36 @@ def test_bad_input_gives_a_clear_error(build_track, monkeypatch, capsys, tmp_pat
     assert exit_info.value.code != 0
     assert message in capsys.readouterr().err + str(exit_info.value.code)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_noisy_slam_map_builds_and_the_summary_says_what_was_cleaned(tmp_path):
+    from slam_noise import slam_image, write_map
+    from f1tenth_mj import trackgen
+
+    spec = trackgen.BUILTIN["narrow"]
+    free, origin = trackgen.rasterise(spec)
+    image = slam_image(free, np.random.default_rng(1), spec.resolution, beyond="free")
+    path = write_map(tmp_path / "slam" / "lab.yaml", image, spec.resolution, origin,
+                     negate=None, occupied_thresh=None, free_thresh=None)
+    result = _run(str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary["track"] == "lab" and summary["direction"] == "ccw" and summary["direction_from"] == "default"
+    assert summary["map_defaults"] == ["negate", "occupied_thresh", "free_thresh"]
+    assert "using the ROS map_server defaults" in result.stderr
+    assert summary["cleaning"]["gaps_closed"] == 4 and summary["cleaning"]["specks_removed"] > 30
+    assert summary["cleaning"]["limits"]["max_gap"] == 0.3
+    assert summary["centerline_length_m"] == pytest.approx(spec.centerline().length, rel=0.01)
+    # Taken as it is, the map fails with one line naming the problem, no traceback.
+    raw = _run(str(path), "--out", str(tmp_path / "raw"), "--no-clean")
+    assert raw.returncode != 0 and raw.stderr.strip().count("\n") <= 1 and "Traceback" not in raw.stderr
+    assert raw.stderr.strip().splitlines()[-1].startswith("build_track: ")
+
+
+def test_a_database_circuit_follows_its_lines(tmp_path, shared_maps):
+    result = _run(str(shared_maps / "Spielberg" / "Spielberg_map.yaml"), "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert (summary["track"], summary["direction"], summary["direction_from"]) == (
+        "Spielberg", "cw", "Spielberg_centerline.csv")
+    assert summary["start_pose"][:2] == pytest.approx([0.0, 0.0], abs=0.15)

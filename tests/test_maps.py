@@ -134,3 +134,25 @@ def test_unreadable_or_tiny_image(good_map):
     Image.fromarray(np.zeros((4, 4), np.uint8)).save(good_map.image_path)
     with pytest.raises(MapError, match="too small"):
         load_map(good_map.yaml_path)
+
+
+def test_missing_negate_and_thresholds_take_the_map_server_defaults_and_say_so(good_map, caplog):
+    path = _spoil(good_map, negate=None, occupied_thresh=None, free_thresh=None)
+    with caplog.at_level("WARNING", logger="f1tenth_mj.maps"):
+        spec = load_map(path)
+        load_map(path)
+    assert (spec.negate, spec.occupied_thresh, spec.free_thresh) == (False, 0.65, 0.196)
+    assert spec.defaulted == ("negate", "occupied_thresh", "free_thresh")
+    np.testing.assert_array_equal(spec.free, good_map.free)
+    notes = [record.getMessage() for record in caplog.records]
+    assert len(notes) == 1 and "bad.yaml: no negate, occupied_thresh, free_thresh in the YAML" in notes[0]
+    assert "ROS map_server defaults (negate 0, occupied_thresh 0.65, free_thresh 0.196)" in notes[0]
+    assert load_map(good_map.yaml_path).defaulted == ()
+
+
+def test_edited_map_sets_cells_and_keeps_the_file(good_map):
+    free, occupied = np.zeros((10, 10), bool), np.zeros((10, 10), bool)
+    occupied[2, 3] = True
+    edited = good_map.edited(make_free=free, make_occupied=occupied)
+    assert not edited.free[2, 3] and edited.occupied[2, 3] and edited.free.sum() == 99
+    assert good_map.free.all() and edited.yaml_path == good_map.yaml_path

@@ -1,18 +1,20 @@
-"""Obstacle placement: inside the track, clear of the start, passable, apart, repeatable from the seed."""
+"""Obstacle placement: inside the track, clear of the start, passable, apart, repeatable from the seed; capacity."""
 
 import numpy as np
 import pytest
 
-from f1tenth_mj.sim.obstacles import sample_obstacles
+from f1tenth_mj import trackgen
+from f1tenth_mj.sim.obstacles import check_capacity, obstacle_capacity, sample_obstacles
 from f1tenth_mj.track import Track, load_track
 from conftest import REAL_MAPS
 
 SIZE = 0.6
 
 
-@pytest.fixture(scope="module")
-def porto():
-    return load_track(REAL_MAPS["porto"])
+@pytest.fixture(scope="module", params=["porto", "narrow"])
+def porto(request):
+    """The paper's Porto and the built-in narrow track: both about 1.4 m wide at their narrowest."""
+    return load_track(REAL_MAPS.get(request.param, request.param))
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +78,51 @@ def test_no_obstacles_and_bad_requests(porto):
         sample_obstacles(porto, np.random.default_rng(0), -1)
 
 
+def _circle(width, wide_stretch=None):
+    """A circle of radius 10 m, `width` wide; 1.6 m wide over `wide_stretch` metres of it, if given."""
+    angle = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    half = np.full(len(angle), width / 2)
+    if wide_stretch is not None:
+        half[np.abs(angle - np.pi) * 10 < wide_stretch / 2] = 0.8
+    return Track.from_centerline(np.column_stack([10 * np.cos(angle), 10 * np.sin(angle)]), half, half, name="circle")
+
+
 def test_a_track_too_narrow_is_a_clear_error():
-    angle = np.linspace(0, 2 * np.pi, 100, endpoint=False)
-    narrow = Track.from_centerline(np.column_stack([10 * np.cos(angle), 10 * np.sin(angle)]), 0.5, 0.5, name="narrow")
+    narrow = _circle(1.0)
     with pytest.raises(ValueError, match="too narrow"):
         sample_obstacles(narrow, np.random.default_rng(0), 3)
+    with pytest.raises(ValueError, match="track 'circle' holds at most 0 obstacles of 0.6 m that leave the car a 0.71 m gap"):
+        check_capacity(narrow, 3)
+
+
+@pytest.mark.parametrize("width, fits", [(1.35, 0), (1.38, 4)])
+def test_passable_places_are_found_on_a_track_barely_wide_enough(width, fits):
+    # A 0.6 m square beside a 0.71 m gap needs 1.31 m, plus 0.05 m margin: 1.36 m; at 1.38 m it has 1 cm to move.
+    track = _circle(width)
+    assert obstacle_capacity(track, 4) == fits
+    if fits:
+        for seed in range(5):
+            assert len(sample_obstacles(track, np.random.default_rng(seed), 4)) == 4
+
+
+def test_capacity_names_the_largest_count_that_fits():
+    # Only a 2.5 m stretch is wide enough: squares need 0.85 m between centres, so three fit.
+    track = _circle(1.3, wide_stretch=2.5)
+    assert obstacle_capacity(track, 10) == 3
+    check_capacity(track, 3)
+    with pytest.raises(ValueError, match="holds at most 3 obstacles"):
+        check_capacity(track, 4)
+    for seed in range(5):
+        obstacles = sample_obstacles(track, np.random.default_rng(seed), 2)
+        assert np.all(np.abs(np.angle(obstacles[:, 0] + 1j * obstacles[:, 1])) > np.pi - 0.2)
+
+
+def test_the_task_is_refused_when_built_not_mid_training(tmp_path):
+    from f1tenth_mj.envs import make_environment
+    from f1tenth_mj.rewards import distance
+
+    spec = trackgen.TrackSpec("thin_oval", trackgen.BUILTIN["oval_small"].control_points, width=1.3)
+    path = trackgen.write_track(spec, tmp_path / "thin_oval" / "map.yaml").yaml_path
+    with pytest.raises(ValueError, match="track 'thin_oval' holds at most 0 obstacles"):
+        make_environment(distance, "centerline", track=str(path), simulator="kinematic", obstacles=True)
+    make_environment(distance, "centerline", track=str(path), simulator="kinematic", obstacles=False)

@@ -264,3 +264,31 @@ def test_unknown_is_not_drivable(tmp_path):
     Image.fromarray(image).save(spec.image_path)
     with pytest.raises(MapError, match="no closed track found"):
         Track.from_map(load_map(spec.yaml_path))
+
+
+def test_a_line_beside_the_map_sets_direction_and_start(tmp_path):
+    spec = _annulus(tmp_path, name="circuit_map")
+    # A clockwise racing line (TUM format) starting at the left of the ring, where a start line could be.
+    angle = np.linspace(np.pi, -np.pi, 90, endpoint=False)
+    xy = CENTRE + 2.75 * np.c_[np.cos(angle), np.sin(angle)]
+    rows = np.column_stack([np.zeros(len(xy)), xy, np.zeros((len(xy), 4))])
+    np.savetxt(tmp_path / "circuit_raceline.csv", rows, delimiter="; ",
+               header="s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2")
+    track = Track.from_map(spec)
+    assert track.name == "circuit" and track.direction == "cw"
+    assert track.direction_from == "circuit_raceline.csv"
+    np.testing.assert_allclose(track.start_pose[:2], xy[0], atol=RESOLUTION)
+    # A center line beside it wins over the racing line; an argument wins over both.
+    Track.from_centerline(xy[::-1], 0.7, 0.7).write_centerline_csv(tmp_path / "circuit_centerline.csv")
+    assert Track.from_map(spec).direction_from == "circuit_centerline.csv"
+    assert Track.from_map(spec).direction == "ccw"
+    given = Track.from_map(spec, direction="cw")
+    assert (given.direction, given.direction_from) == ("cw", "argument")
+
+
+def test_database_circuit_is_named_and_driven_as_its_lines(real_track):
+    track = real_track("Spielberg")
+    assert track.name == "Spielberg"
+    assert (track.direction, track.direction_from) == ("cw", "Spielberg_centerline.csv")
+    raceline = np.loadtxt(REAL_MAPS["Spielberg"].parent / "Spielberg_raceline.csv", delimiter=";")
+    assert np.sign(_signed_area(raceline[:, 1:3])) == np.sign(_signed_area(track.centerline.xy))

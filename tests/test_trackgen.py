@@ -16,6 +16,7 @@ RANGES = {
     "oval_small": ((25.0, 35.0), (1.2, 1.8)),
     "hairpins": ((40.0, 100.0), (1.2, 1.8)),
     "long_circuit": ((100.0, 200.0), (1.5, 2.5)),
+    "narrow": ((30.0, 50.0), (1.35, 1.5)),
 }
 
 
@@ -96,3 +97,18 @@ def test_write_track_round_trips(tmp_path):
     spec = trackgen.BUILTIN["oval_small"]
     written = trackgen.write_track(spec, tmp_path / "oval" / "map.yaml")
     assert np.array_equal(written.free, trackgen.rasterise(spec)[0])
+
+
+def test_narrow_holds_the_default_obstacles_and_turns_at_several_radii():
+    from f1tenth_mj.sim.base import SimConfig
+    from f1tenth_mj.sim.obstacles import obstacle_capacity
+
+    track, config = load_track("narrow"), SimConfig()
+    assert obstacle_capacity(track, 10, size=config.obstacle_size) == 10 > max(config.num_obstacles)
+    # The tightest radius of each corner (runs of curvature above 0.2 1/m), to the nearest 0.25 m.
+    line = trackgen.BUILTIN["narrow"].centerline()
+    bend = np.abs(line.curvature) > 0.2
+    starts = np.flatnonzero(bend & ~np.roll(bend, 1))
+    ends = np.flatnonzero(bend & ~np.roll(bend, -1))
+    radii = {round(4 / np.abs(line.curvature[a:b + 1]).max()) / 4 for a, b in zip(starts, ends) if b > a}
+    assert len(radii) >= 3
