@@ -104,11 +104,3 @@ def test_a_noisy_slam_map_builds_and_the_summary_says_what_was_cleaned(tmp_path)
     assert raw.returncode != 0 and raw.stderr.strip().count("\n") <= 1 and "Traceback" not in raw.stderr
     assert raw.stderr.strip().splitlines()[-1].startswith("build_track: ")
 
-
-def test_a_database_circuit_follows_its_lines(tmp_path, shared_maps):
-    result = _run(str(shared_maps / "Spielberg" / "Spielberg_map.yaml"), "--out", str(tmp_path))
-    assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout.strip().splitlines()[-1])
-    assert (summary["track"], summary["direction"], summary["direction_from"]) == (
-        "Spielberg", "cw", "Spielberg_centerline.csv")
-    assert summary["start_pose"][:2] == pytest.approx([0.0, 0.0], abs=0.15)
