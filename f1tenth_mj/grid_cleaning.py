@@ -96,15 +96,28 @@ def drivable_ring(spec: MapSpec, limits: CleaningLimits | None = CleaningLimits(
     if limits is None:
         return Ring(spec, *_ring(spec, spec.free, None), None)
     free = spec.free
-    gaps, gap_count = _gaps(free, _cells(limits.max_gap / 2, spec), _cells(_SHORT_WALL, spec))
+    gap_radius, line_radius = _cells(limits.max_gap / 2, spec), _cells(limits.max_line_width / 2, spec)
+    # Beyond the walls' bounding box all is free: nothing to clean there (the race-track database maps).
+    window = _around(~free, 2 * max(gap_radius, line_radius) + 4)
+    gaps, specks, lines = (np.zeros_like(free) for _ in range(3))
+    gaps[window], gap_count = _gaps(free[window], gap_radius, _cells(_SHORT_WALL, spec))
     free = free & ~gaps
-    specks, lines, speck_count, line_count = _noise(free, spec, limits)
+    specks[window], lines[window], speck_count, line_count = _noise(free[window], spec, limits)
     free = free | specks | lines
     cleaned = spec.edited(make_free=specks | lines, make_occupied=gaps)
     cleaning = Cleaning(limits, gap_count, speck_count, line_count, int(gaps.sum()), int((specks | lines).sum()))
     note = (f" (after closing {gap_count} gaps in walls up to {limits.max_gap} m and removing {speck_count} specks "
             f"and {line_count} stray lines)")
     return Ring(cleaned, *_ring(cleaned, free, note), cleaning)
+
+
+def _around(mask: np.ndarray, margin: int) -> tuple[slice, slice]:
+    """The bounding box of a mask's cells, `margin` cells wider on each side within the grid (all of it if empty)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return slice(None), slice(None)
+    return (slice(max(rows[0] - margin, 0), rows[-1] + margin + 1),
+            slice(max(cols[0] - margin, 0), cols[-1] + margin + 1))
 
 
 def _cells(length: float, spec: MapSpec) -> int:
