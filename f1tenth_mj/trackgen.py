@@ -102,13 +102,13 @@ BUILTIN = {
             (4.0, 12.0), (2.0, 10.8), (0.0, 10.5), (-1.41, 9.91), (-2.0, 8.5), (-2.0, 5.0),
             (-2.0, 2.0), (-1.41, 0.59),
         )),
-        # As narrow as the paper's Porto, for racing among obstacles: a 2 m corner, two hairpins of 1.25 m,
-        # a 1.5 m right-hander and a chicane; 1.45 m leaves the default obstacles (0.6 m) the gap the car needs.
+        # As narrow as the paper's Porto, for racing among obstacles: a 2.5 m corner, two 1.5 m hairpins, a 2 m
+        # right-hander and a chicane; 1.45 m leaves the default obstacles (0.6 m) the gap the car needs.
         TrackSpec("narrow", width=1.45, control_points=(
-            (0.0, 0.0), (3.0, 0.0), (5.5, 0.0), (7.0, 0.0), (8.0, 0.27), (8.73, 1.0), (9.0, 2.0), (9.0, 3.0),
-            (9.0, 4.5), (8.83, 5.12), (8.38, 5.58), (7.75, 5.75), (7.12, 5.58), (6.67, 5.12), (6.5, 4.5),
-            (6.5, 4.0), (6.06, 2.94), (5.0, 2.5), (3.0, 2.5), (1.5, 2.6), (0.5, 3.1), (-0.5, 3.1), (-1.5, 2.6),
-            (-3.0, 2.5), (-5.0, 2.5), (-5.62, 2.33), (-6.08, 1.88), (-6.25, 1.25), (-6.08, 0.62), (-5.63, 0.17),
+            (0.0, 0.0), (3.0, 0.0), (5.5, 0.0), (7.0, 0.0), (8.25, 0.33), (9.17, 1.25), (9.5, 2.5), (9.5, 4.0),
+            (9.5, 5.5), (9.3, 6.25), (8.75, 6.8), (8.0, 7.0), (7.25, 6.8), (6.7, 6.25), (6.5, 5.5), (6.5, 5.0),
+            (6.23, 4.0), (5.5, 3.27), (4.5, 3.0), (3.0, 3.0), (1.5, 3.0), (0.5, 3.5), (-0.5, 3.5), (-1.5, 3.0),
+            (-3.0, 3.0), (-5.0, 3.0), (-5.75, 2.8), (-6.3, 2.25), (-6.5, 1.5), (-6.3, 0.75), (-5.75, 0.2),
             (-5.0, 0.0), (-3.0, 0.0),
         )),
         # A long circuit: main straight, a long sweeper, esses on the back straight, a technical infield.

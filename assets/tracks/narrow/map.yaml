@@ -1,7 +1,7 @@
 image: map.png
 resolution: 0.05
 origin:
-- -8.0
+- -8.25
 - -1.8
 - 0.0
 negate: 0
