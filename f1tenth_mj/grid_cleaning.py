@@ -38,7 +38,7 @@ class CleaningLimits:
     max_gap: float = 0.3
     """Widest opening in a wall that is closed (narrower than the car, so never a way through)."""
     max_speck_area: float = 0.02
-    """Pieces of wall (or unknown) smaller than this (m^2, a 0.14 m square) that separate nothing are specks, removed."""
+    """Pieces of wall or unknown smaller than this (m^2, a 0.14 m square) that separate nothing: specks, removed."""
     max_line_width: float = 0.1
     """Wall this thin that separates nothing is a stray scan line, removed up to max_line_length."""
     max_line_length: float = 3.0
@@ -130,8 +130,9 @@ def _gaps(free: np.ndarray, radius: int, short_cells: int) -> tuple[np.ndarray, 
 
     The cores of the free regions (the free cells more than radius cells from any wall, once the pieces of wall
     shorter than short_cells that separate nothing are filled in, so that noise does not split a region) each
-    claim the free cells nearest them; where two claims meet is a cut, one cell wide. Only the cuts with, on two sides, cells that
-    still reach their own cores stay: the seam across a gap in a wall does, one inside a pocket does not.
+    claim the free cells nearest them; where two claims meet is a cut, one cell wide. Only the cuts with cells
+    on two sides that still reach their own cores stay: the seam across a gap in a wall does, one inside a
+    pocket does not.
     """
     none = np.zeros_like(free)
     if radius < 1:
@@ -176,7 +177,7 @@ _NEIGHBOURS = [
 
 
 def _noise(free: np.ndarray, spec: MapSpec, limits: CleaningLimits):
-    """(specks, lines, speck count, line count): non-free pieces that separate nothing and are small, or thin and short."""
+    """(specks, lines, speck count, line count): non-free pieces separating nothing, small or thin and short."""
     blocked = ~free
     regions, _ = ndimage.label(free, structure=FREE_CONNECTIVITY)
     max_cells = limits.max_speck_area / spec.resolution**2
@@ -250,8 +251,8 @@ def _ring(spec: MapSpec, free: np.ndarray, note: str | None) -> tuple[np.ndarray
         hole_sizes = np.bincount(walls.ravel(), minlength=outside + 1)
         hole_sizes[[0, outside]] = 0
         hole = int(np.argmax(hole_sizes))
-        rows, cols = np.nonzero(walls == hole)
-        hole_extent = max(np.ptp(rows), np.ptp(cols)) + 1 if len(rows) else 0
+        hole_rows, hole_cols = np.nonzero(walls == hole)
+        hole_extent = max(np.ptp(hole_rows), np.ptp(hole_cols)) + 1 if hole else 0
         # An infield drawn as one thin line holds little area but spans much of the ring.
         if hole_sizes[hole] >= 4 and (hole_sizes[hole] >= _MIN_HOLE_SHARE * sizes[label - 1]
                                       or hole_extent >= _MIN_HOLE_SPAN * max(region.shape)):

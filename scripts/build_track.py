@@ -42,7 +42,7 @@ def main() -> None:
     parser.add_argument("--max-gap", type=float, default=CleaningLimits().max_gap,
                         help="widest opening in a wall (m) closed before the track is extracted")
     parser.add_argument("--no-clean", action="store_true",
-                        help="extract the track from the grid as it is (no gaps closed, no specks or stray lines removed)")
+                        help="extract the track from the grid as it is (no gaps closed, no specks or lines removed)")
     params = VehicleParams()
     parser.add_argument("--v-max", type=float, default=params.max_speed, help="speed limit of the profiles (m/s)")
     parser.add_argument("--a-max", type=float, default=params.max_lateral_accel,

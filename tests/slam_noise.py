@@ -54,7 +54,7 @@ def slam_image(free: np.ndarray, rng: np.random.Generator, resolution: float = 0
 
 
 def _line(image: np.ndarray, free: np.ndarray, row: int, col: int, length: float, angle: float) -> None:
-    """A one-cell line of wall from (row, col) at `angle` (in index space), drawn only over free cells of the clean grid."""
+    """A one-cell line of wall from (row, col) at `angle` (index space), drawn over the clean grid's free cells only."""
     rows, cols = draw.line(row, col, int(round(row + length * np.sin(angle))), int(round(col + length * np.cos(angle))))
     keep = (rows >= 0) & (rows < image.shape[0]) & (cols >= 0) & (cols < image.shape[1])
     keep[keep] = free[rows[keep], cols[keep]]

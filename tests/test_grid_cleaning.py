@@ -118,7 +118,7 @@ def test_a_wall_across_the_track_is_a_stray_line_when_thin_else_no_ring(tmp_path
 
 
 def _stadium_grid(tmp_path, name, edit):
-    """Free space around the segment (4, 5)-(10, 5) out to 3.5 m, walled in by unknown; `edit(free, xy)` draws into it."""
+    """Free space within 3.5 m of the segment (4, 5)-(10, 5), unknown beyond; `edit(image, xy, r)` draws into it."""
     resolution = 0.05
     rows, cols = np.indices((200, 280))
     xy = np.stack([(cols + 0.5) * resolution, (200 - rows - 0.5) * resolution], axis=-1)

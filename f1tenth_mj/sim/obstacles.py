@@ -151,7 +151,7 @@ class _Layout:
         return _union(keeping)
 
     def feasible(self, i: int, placed: np.ndarray) -> list[tuple[float, float]]:
-        """Offset intervals where a square at s[i] keeps every rule, given the squares placed (K, 4): s, offset, widths."""
+        """Offset intervals where a square at s[i] keeps every rule, given the squares placed (K, 4) by `placed`."""
         intervals, s = self.alone[i], float(self.s[i])
         if not intervals or not len(placed):
             return intervals
