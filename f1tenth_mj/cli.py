@@ -25,6 +25,9 @@ COMMANDS = {
     "bench": "bench.py",
     "sim2real": "sim2real.py",
     "make-tracks": "make_tracks.py",
+    "bench-train": "bench_train.py",
+    "learning-curve": "learning_curve.py",
+    "paper-agents": "paper_agents.py",
 }
 """Command name: script file in scripts/."""
 

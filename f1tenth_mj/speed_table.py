@@ -38,6 +38,15 @@ ROWS: dict[str, tuple[Row, ...]] = {
         Row("kinematic model, one car", "1080-beam 270-degree LiDAR at 40 Hz", "kinematic_rtf_1080"),
         Row("kinematic model, batched", "{cars} cars, 10 beams at 10 Hz", "kinematic_batched_rtf_10", "car-seconds"),
     ),
+    "training": (
+        Row("training loop, one agent", "kinematic, TD3 (TorchRL)", "train_kinematic_steps_per_s", "env steps"),
+        Row("training loop, one agent", "MuJoCo car, TD3 (TorchRL)", "train_mujoco_steps_per_s", "env steps"),
+        Row("training loop, population", "{population} agents in one process, kinematic", "population_agent_steps_per_s",
+            "agent steps"),
+        Row("TD3 update", "one agent, TorchRL TD3Loss", "updates_per_s", "updates"),
+        Row("TD3 update", "population of {population}, one TD3Loss call", "population_updates_per_s", "agent updates"),
+        Row("TD3 update", "one agent, plain PyTorch (the floor)", "plain_updates_per_s", "updates"),
+    ),
 }
 """The rows of each benchmark, by the `benchmark` name of its summary."""
 
@@ -69,9 +78,10 @@ def _figure(value) -> str:
 def speed_table(summaries: list[dict]) -> str:
     """Markdown: the table of every figure of the summaries, and the command each benchmark ran."""
     lines = [
-        "Seconds simulated per wall-clock second on one core, per CPU second of the benchmark's process (which",
-        "other jobs sharing the machine inflate less), and the machine's 1-minute load average when each figure",
-        "was measured (a load near the run's CPU count, given below, or above it slows every figure).",
+        "Figures per wall-clock second on one core (seconds simulated, steps, updates: see unit), per CPU second of",
+        "the benchmark's process (which other jobs sharing the machine inflate less), and the machine's 1-minute",
+        "load average when each figure was measured (a load near the run's CPU count, given below, or above it",
+        "slows every figure).",
         "",
         "| what | setting | per wall-clock second | per CPU second | unit | load average |",
         "|---|---|---|---|---|---|",

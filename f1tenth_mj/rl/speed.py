@@ -134,25 +134,26 @@ def plain_update_ms(repeats: int = 200) -> float:
 
 
 def training_benchmark(track: str, steps: int, population: int) -> dict[str, Any]:
-    """Every figure of scripts/bench_train.py, with the machine's load while it ran."""
+    """Every figure of scripts/bench_train.py (speed_table's "training" rows), each with the load it ran under."""
     torch.set_num_threads(1)
-    load_before = os.getloadavg()[0]
-    single_kinematic = training_speed("kinematic", track, 1, steps)
-    single_mujoco = training_speed("mujoco", track, 1, steps)
-    grouped = training_speed("kinematic", track, population, steps)
-    return {
-        "track": track,
-        "steps_per_run": steps,
-        "population": population,
-        "train_kinematic_steps_per_s": round(single_kinematic["wall"], 1),
-        "train_kinematic_steps_per_s_cpu": round(single_kinematic["cpu"], 1),
-        "train_mujoco_steps_per_s": round(single_mujoco["wall"], 1),
-        "train_mujoco_steps_per_s_cpu": round(single_mujoco["cpu"], 1),
-        "population_agent_steps_per_s": round(grouped["wall"], 1),
-        "population_agent_steps_per_s_cpu": round(grouped["cpu"], 1),
-        "update_ms": round(update_ms(1), 3),
-        "population_update_ms": round(update_ms(population), 3),
-        "plain_update_ms": round(plain_update_ms(), 3),
-        "load_average": [round(load_before, 2), round(os.getloadavg()[0], 2)],
-        "cpu_count": os.cpu_count(),
-    }
+    out: dict[str, Any] = {"benchmark": "training", "track": track, "steps_per_run": steps, "population": population}
+    loads: dict[str, float] = {}
+
+    def measure(key: str, figures: dict[str, float]) -> None:
+        out[key], out[f"{key}_cpu"] = round(figures["wall"], 1), round(figures["cpu"], 1)
+        loads[key] = round(os.getloadavg()[0], 2)
+
+    measure("train_kinematic_steps_per_s", training_speed("kinematic", track, 1, steps))
+    measure("train_mujoco_steps_per_s", training_speed("mujoco", track, 1, steps))
+    measure("population_agent_steps_per_s", training_speed("kinematic", track, population, steps))
+    out["update_ms"] = round(update_ms(1), 3)
+    out["population_update_ms"] = round(update_ms(population), 3)
+    out["plain_update_ms"] = round(plain_update_ms(), 3)
+    # Updates are timed on the CPU clock only: the table's wall column shows the same figure.
+    for key, ms, members in (("updates_per_s", out["update_ms"], 1),
+                             ("population_updates_per_s", out["population_update_ms"], population),
+                             ("plain_updates_per_s", out["plain_update_ms"], 1)):  # fmt: skip
+        out[key] = out[f"{key}_cpu"] = round(1e3 * members / ms, 1)
+        loads[key] = round(os.getloadavg()[0], 2)
+    out.update(loads=loads, cpus=os.cpu_count())
+    return out
