@@ -1,6 +1,7 @@
 """Learning curves of training runs: every checkpoint (on a grid of --every steps) raced over --laps laps with
 obstacles (Benchmark 2), completion and lap time vs training steps, the reward signals overlaid with the
-spread over seeds. Rows are kept in OUT/learning_curves.csv as they finish; a rerun evaluates only what is
+spread over seeds, and final.md: each variant (the folder above a run's task folder) at its last step, the
+mean and range over seeds. Rows are kept in OUT/learning_curves.csv as they finish; a rerun evaluates only what is
 missing. The last line printed is a JSON summary.
 
     python scripts/learning_curve.py RUNS_FOLDER... --out DIR [--laps 200] [--every 10000] [--track MAP]
@@ -14,7 +15,7 @@ import sys
 from pathlib import Path
 
 from f1tenth_mj.cli import HelpFormatter
-from f1tenth_mj.evaluation.learning_curve import evaluate_curves, find_runs, plot_curves
+from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_table, find_runs, plot_curves
 
 
 def positive(text: str) -> int:
@@ -42,6 +43,7 @@ def main() -> None:
         sys.exit(f"error: {error}")
     rows = evaluate_curves(runs, args.out, args.track, args.laps, args.every, args.seed, args.workers)
     plot_curves(rows, args.out / "learning_curves.png")
+    (args.out / "final.md").write_text(final_table(rows))
     last = {}
     for r in rows:
         if int(r["step"]) >= last.get(r["run"], {"step": -1})["step"]:

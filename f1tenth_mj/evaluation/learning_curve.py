@@ -80,6 +80,26 @@ def evaluate_curves(
     return rows
 
 
+def final_table(rows: Sequence[dict[str, str]]) -> str:
+    """Markdown: each variant (the folder above a run's task folder) and task at its runs' last common step,
+    completion and lap time as the mean over seeds with their range."""
+    groups: dict[tuple[str, str], dict[str, list[dict[str, str]]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        groups[(Path(r["run"]).parents[1].name, r["task"])][r["run"]].append(r)
+    lines = ["| variant | task | steps | seeds | laps per seed | % complete (mean, range) | lap time s (mean, range) |",
+             "|---|---|---|---|---|---|---|"]
+    for (variant, task), runs in sorted(groups.items()):
+        step = min(max(int(r["step"]) for r in run_rows) for run_rows in runs.values())
+        last = [next(r for r in run_rows if int(r["step"]) == step) for run_rows in runs.values()
+                if any(int(r["step"]) == step for r in run_rows)]
+        completion = np.array([100 * float(r["completion_rate"]) for r in last])
+        times = np.array([float(r["mean_laptime_s"]) for r in last if r["mean_laptime_s"] not in ("", "None")])
+        time_text = f"{times.mean():.2f} ({times.min():.2f}-{times.max():.2f})" if len(times) else "-"
+        lines.append(f"| {variant} | {task} | {step} | {len(last)} | {last[0]['laps']} | "
+                     f"{completion.mean():.1f} ({completion.min():.1f}-{completion.max():.1f}) | {time_text} |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_curves(rows: Sequence[dict[str, str]], path: Path, title: str = "Benchmark 2 (obstacles)") -> None:
     """Completion rate and lap time vs training steps, one line per task (mean over seeds), range over seeds shaded."""
     by_task: dict[str, dict[int, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
