@@ -14,8 +14,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402
-import csv  # noqa: E402
-import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -23,14 +21,17 @@ from pathlib import Path  # noqa: E402
 
 from tqdm import tqdm  # noqa: E402
 
+from f1tenth_mj import cli_errors, files  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
+from f1tenth_mj.envs import load_course  # noqa: E402
 from f1tenth_mj.evaluation import benchmark, plots, tables  # noqa: E402
 from f1tenth_mj.evaluation.agents import AgentSpec  # noqa: E402
+from f1tenth_mj.evaluation.results import ResultsFolder  # noqa: E402
 from f1tenth_mj.rl.logs import plot_training_curve  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    """The command line."""
+    """The command line, its values checked before any work: agents, track, and the --out folder."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("agents", nargs="+", metavar="AGENT",
                         help="pure_pursuit, follow_the_gap, or a training run directory (RUN_DIR[:CHECKPOINT])")
@@ -41,56 +42,83 @@ def parse_args(argv=None) -> argparse.Namespace:
     actions["track"].help += " (default: the training runs')"
     actions["simulator"].default = None
     actions["simulator"].help += " (default: the training runs', else mujoco)"
-    parser.add_argument("--laps", type=int, default=1000, help="episodes per agent, each one lap from the start")
-    parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
-    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--laps", type=cli_errors.positive_int, default=1000,
+                        help="episodes per agent, each one lap from the start")
+    parser.add_argument("--workers", type=cli_errors.positive_int, default=2, help="parallel worker processes")
+    parser.add_argument("--out", required=True, type=Path,
+                        help="output directory; an interrupted evaluation into it resumes")
+    parser.add_argument("--force", action="store_true", help="replace the evaluation the output directory holds")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
-    for name, fallback in (("track", None), ("simulator", "mujoco")):
-        if getattr(args, name) is None:
-            setattr(args, name, _from_runs(parser, args.agents, name, fallback))
+    with cli_errors.usage(parser):
+        args.specs = [AgentSpec.parse(text) for text in args.agents]
+        for name, fallback in (("track", None), ("simulator", "mujoco")):
+            if getattr(args, name) is None:
+                setattr(args, name, _from_runs(args.specs, name, fallback))
+        load_course(str(args.track))
+        for spec in args.specs:
+            spec.check()
+        args.folder = ResultsFolder(args.out, dict(
+            agents=args.agents, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
+            seed=args.seed, time_limit=args.time_limit, laps=args.laps))
+        args.folder.check(args.force)
+        cli_errors.check_writable(args.out)
     return args
 
 
-def _from_runs(parser: argparse.ArgumentParser, agents: list[str], name: str, fallback: str | None) -> str:
+def _from_runs(specs: list[AgentSpec], name: str, fallback: str | None) -> str:
     """The track or simulator that the training runs among the agents share (fallback when there is none)."""
-    configs = [Path(agent.partition(":")[0]) / "config.json" for agent in agents]
-    values = {json.loads(config.read_text())["env"][name] for config in configs if config.is_file()}
+    values = {spec.run_meta()[name] for spec in specs if spec.run_dir is not None}
     if len(values) > 1:
-        parser.error(f"the training runs differ in {name} ({', '.join(sorted(values))}): give --{name}")
+        raise ValueError(f"the training runs differ in {name} ({', '.join(sorted(values))}): give --{name}")
     if not values and fallback is None:
-        parser.error(f"give --{name} (only a training run brings its own)")
+        raise ValueError(f"give --{name} (only a training run brings its own)")
     return values.pop() if values else fallback
 
 
-def write_episodes(path: Path, episodes: list[benchmark.Episode]) -> None:
-    """One CSV row per episode of every agent."""
-    fields = [f.name for f in dataclasses.fields(benchmark.Episode)]
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(dataclasses.asdict(e) for e in episodes)
-
-
 def main(argv=None) -> list[dict] | dict:
-    """Runs the evaluation; writes DIR/episodes.csv, summary.json, trajectory (and training) figures, and for
-    several agents the comparison table and scatter."""
+    """Runs the evaluation; writes DIR/episodes.csv (each episode as it ends), summary.json, trajectory (and
+    training) figures, and for several agents the comparison table and scatter. Ctrl-C keeps the finished
+    episodes; the same command continues from them."""
     args = parse_args(argv)
-    specs = [AgentSpec.parse(text) for text in args.agents]  # fail on a bad name before any work
-    args.out.mkdir(parents=True, exist_ok=True)
+    folder = args.folder
+    with files.removed_on_failure(args.out, keep=lambda _: folder.finished_count() > 0):
+        finished = folder.open(args.force)
+        try:
+            episodes, summaries = run(args, finished, folder.append)
+        except KeyboardInterrupt:
+            raise KeyboardInterrupt(f"{folder.finished_count()} finished episodes kept in {args.out / 'episodes.csv'}; "
+                                    "the same command (without --force) continues from them") from None
+        write_outputs(args, episodes, summaries)
+    result = summaries[0] if len(summaries) == 1 else summaries
+    folder.finish(episodes, result)
+    print(json.dumps(result))
+    return result
+
+
+def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[benchmark.Episode], list[dict]]:
+    """Every agent's episodes (the finished ones kept, the others run and passed to `keep` as they end), and
+    its summary."""
     episodes, summaries = [], []
-    for spec in specs:
+    for spec in args.specs:
         setup = benchmark.setup_from_flags(spec.name, args)
         start = time.perf_counter()
         with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
-            results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update)
+            results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update,
+                                         finished=finished.get(spec.name, ()), on_episode=keep)
         wall = time.perf_counter() - start
         episodes += results
         summaries.append(benchmark.summarize(
             results, task=spec.task, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
             seed=args.seed, wall_s=round(wall, 2),
         ))
-        evaluator = benchmark.Evaluator(setup)
+    return episodes, summaries
+
+
+def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]) -> None:
+    """The trajectory and training figures of each agent; the comparison table and scatter of several."""
+    for spec in args.specs:
+        evaluator = benchmark.Evaluator(benchmark.setup_from_flags(spec.name, args))
         trajectory = evaluator.trajectory(0)
         ax = plots.plot_trajectory(evaluator.course.track, trajectory, evaluator.course.mincurve.line,
                                    evaluator.config.obstacle_size, title=f"{tables.row_name(spec.task)}: episode 0")
@@ -98,14 +126,9 @@ def main(argv=None) -> list[dict] | dict:
         if spec.run_dir is not None and (spec.run_dir / "episodes.csv").is_file():
             plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(spec.name)}.png",
                                 title=tables.row_name(spec.task))
-    write_episodes(args.out / "episodes.csv", episodes)
     if len(summaries) > 1:
         tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))
         plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
-    result = summaries[0] if len(summaries) == 1 else summaries
-    (args.out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result))
-    return result
 
 
 def _file_name(agent: str) -> str:
@@ -113,4 +136,4 @@ def _file_name(agent: str) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    cli_errors.run(main)

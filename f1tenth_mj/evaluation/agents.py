@@ -112,12 +112,28 @@ class AgentSpec:
             )
         return cls(text, Path(run_dir), checkpoint or None)
 
+    def _config(self) -> dict:
+        """The run's config.json, refused (naming it) unless it holds a run's identity."""
+        path = self.run_dir / "config.json"
+        try:
+            config = json.loads(path.read_text())
+            env, network = config["env"], config["network"]
+            env["task"], env["track"], env["simulator"], network["hidden_sizes"], network["activation"]  # noqa: B018
+        except (ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"{path} is not a training run's config ({type(error).__name__}: {error})") from None
+        return config
+
+    def run_meta(self) -> dict:
+        """The identity config.json gives the run, which its checkpoints must carry (task, track, simulator, network)."""
+        config = self._config()
+        env, network = config["env"], config["network"]
+        return dict(task=env["task"], track=env["track"], simulator=env["simulator"],
+                    hidden_sizes=list(network["hidden_sizes"]), activation=network["activation"])
+
     @property
     def task(self) -> str:
         """The task a run trained on, or the baseline's name."""
-        if self.run_dir is None:
-            return self.name
-        return json.loads((self.run_dir / "config.json").read_text())["env"]["task"]
+        return self.name if self.run_dir is None else self.run_meta()["task"]
 
     def checkpoint_file(self) -> Path:
         """The run's checkpoint: the one named (step number or file name), else the newest."""
@@ -138,9 +154,7 @@ class AgentSpec:
 
     def env(self) -> dict:
         """The env section of the run's config.json ({} for a baseline)."""
-        if self.run_dir is None:
-            return {}
-        return json.loads((self.run_dir / "config.json").read_text())["env"]
+        return {} if self.run_dir is None else self._config()["env"]
 
     def preset(self) -> Preset:
         """The preset the agent trained under (the testbed for a baseline or a run from before presets)."""
@@ -158,8 +172,14 @@ class AgentSpec:
             return config
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
 
-        meta = checkpoint.load_checkpoint(self.checkpoint_file())["meta"]
+        meta = checkpoint.load_checkpoint(self.checkpoint_file(), self.run_meta())["meta"]
         return dataclasses.replace(config, num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
+
+    def check(self) -> None:
+        """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against
+        config.json), so that a foreign checkpoint is never evaluated under the run's name."""
+        if self.run_dir is not None:
+            self.sim_config()
 
 
 def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: SimConfig) -> Agent:
@@ -174,4 +194,4 @@ def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: S
     # A 2 x 200 network on one observation: more threads only add overhead (and workers share the cores).
     torch.set_num_threads(1)
     planner = make_planner(course, spec.preset(), params, config, speed_rule=spec.speed_rule())
-    return PolicyAgent(planner, checkpoint.load_policy(spec.checkpoint_file()))
+    return PolicyAgent(planner, checkpoint.load_policy(spec.checkpoint_file(), spec.run_meta()))

@@ -9,10 +9,15 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import multiprocessing
-from typing import Callable
+import multiprocessing.connection
+import os
+import signal
+import threading
+from typing import Callable, Iterable
 
 import numpy as np
 
+from f1tenth_mj import cli_errors
 from f1tenth_mj.envs import Course, load_course
 from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
 from f1tenth_mj.sim import SIMULATORS, make_simulator
@@ -22,6 +27,7 @@ from f1tenth_mj.vehicle import VehicleParams
 
 OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
 """How an episode ends; exactly one per episode."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
@@ -45,6 +51,16 @@ class Episode:
     """Final x of the car (m): where it crashed, for a crash."""
     y: float
     """Final y of the car (m)."""
+
+    @classmethod
+    def from_row(cls, row) -> "Episode":
+        """An episode read back from its CSV row (strings, as `dataclasses.asdict` wrote them)."""
+        kinds = {"str": str, "int": int, "float": float}
+        return cls(**{f.name: kinds[f.type](row[f.name]) for f in dataclasses.fields(cls)})
+
+
+EPISODE_FIELDS = tuple(f.name for f in dataclasses.fields(Episode))
+"""Columns of an episodes CSV."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,8 +166,9 @@ def add_setup_flags(parser) -> None:
     parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
     parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
     parser.add_argument("--obstacles", action="store_true", help="random obstacles per lap (Benchmark 2)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' obstacles")
-    parser.add_argument("--time-limit", type=float, default=None, help="episode time limit (s); default the tasks'")
+    parser.add_argument("--seed", type=cli_errors.nonnegative_int, default=0, help="seed of the episodes' obstacles")
+    parser.add_argument("--time-limit", type=cli_errors.positive_float, default=None,
+                        help="episode time limit (s); default the tasks'")
 
 
 def setup_from_flags(agent: str, args) -> Setup:
@@ -208,39 +225,95 @@ _WORKER: Evaluator | None = None
 
 def _init_worker(setup: Setup) -> None:
     global _WORKER
+    # Ctrl-C is the parent's to handle (it keeps the finished episodes and ends the workers), not a traceback
+    # from every worker; and a worker must not outlive a parent killed outright.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent()
     _WORKER = Evaluator(setup)
+
+
+def _exit_with_parent() -> None:
+    """Ends this worker as soon as the process that started it ends, however it ends (SIGKILL included):
+    otherwise a worker waits on its task queue forever, and keeps the forkserver alive with it."""
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch():
+        multiprocessing.connection.wait([parent.sentinel])  # readable once the parent has ended
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _worker_episode(index: int) -> Episode:
     return _WORKER.episode(index)
 
 
-def evaluate(setup: Setup, laps: int, workers: int = 2, progress: Callable[[int], None] | None = None) -> list[Episode]:
-    """`laps` episodes of an agent, in order of episode index; `progress(n)` is told of each finished one."""
+def evaluate(
+    setup: Setup,
+    laps: int,
+    workers: int = 2,
+    progress: Callable[[int], None] | None = None,
+    finished: Iterable[Episode] = (),
+    on_episode: Callable[[Episode], None] | None = None,
+) -> list[Episode]:
+    """`laps` episodes of an agent, in order of episode index. The `finished` ones (of an interrupted evaluation)
+    are kept and not run again; `on_episode(e)` sees every other one as soon as it ends (in any order), and
+    `progress(n)` is told of each, the finished ones first. On an interruption the workers end at once."""
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps!r}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
-    if workers == 1:
+    done = {}
+    for episode in finished:
+        if episode.agent != setup.agent or not 0 <= episode.episode < laps:
+            raise ValueError(f"finished episode {episode.episode} of {episode.agent!r} is not one of the {laps} "
+                             f"episodes of {setup.agent!r}")
+        done[episode.episode] = episode
+    if progress and done:
+        progress(len(done))
+    todo = [index for index in range(laps) if index not in done]
+
+    def record(episode: Episode) -> None:
+        done[episode.episode] = episode
+        if on_episode:
+            on_episode(episode)
+        if progress:
+            progress(1)
+
+    if workers == 1 and todo:
         evaluator = Evaluator(setup)
-        episodes = []
-        for index in range(laps):
-            episodes.append(evaluator.episode(index))
-            if progress:
-                progress(1)
-        return episodes
+        for index in todo:
+            record(evaluator.episode(index))
+    elif todo:
+        _evaluate_in_workers(setup, todo, workers, record)
+    return [done[index] for index in range(laps)]
+
+
+def _evaluate_in_workers(setup: Setup, todo: list[int], workers: int, record: Callable[[Episode], None]) -> None:
     load_course(setup.track)  # a bad track fails here with its own message, not as a broken worker pool
     # Workers fork from a clean server process that imported this module once: as safe as spawn (no
     # inherited torch threads or GL contexts) without paying the imports again in every worker.
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([__name__])
-    with concurrent.futures.ProcessPoolExecutor(workers, context, _init_worker, (setup,)) as pool:
-        episodes = []
-        for episode in pool.map(_worker_episode, range(laps), chunksize=max(1, min(32, laps // (4 * workers)))):
-            episodes.append(episode)
-            if progress:
-                progress(1)
-    return episodes
+    pool = concurrent.futures.ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker, (setup,))
+    try:
+        # One episode per task, taken as it ends: an interruption loses no finished episode.
+        futures = [pool.submit(_worker_episode, index) for index in todo]
+        for future in concurrent.futures.as_completed(futures):
+            record(future.result())
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown()
+
+
+def _stop(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Drops the queued episodes and ends the workers mid-episode (shutdown alone waits for them)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in list((pool._processes or {}).values()):  # no public way before Python 3.14
+        process.terminate()
 
 
 def summarize(episodes: list[Episode], **extra) -> dict:

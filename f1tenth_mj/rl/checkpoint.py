@@ -1,14 +1,19 @@
 """Checkpoints of a training run, and the trained policy read back from one.
 
 A run folder holds `checkpoints/step_<N>.pt` (networks, target networks, optimisers, counters, torch's
-random state; small, one kept per checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer, only the
-newest kept). Both hold tensors and plain types only, so they load with `torch.load(weights_only=True)`.
+random state; small, one kept per checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer, kept for
+the two newest checkpoints). Both hold tensors and plain types only, so they load with
+`torch.load(weights_only=True)`. Each file is written to a temporary file and renamed, the step file after its
+replay buffer, and the previous pair stays until the new one is complete: a resume starts from the newest
+pair that reads back whole, and says so when that is not the newest.
 """
 
 from __future__ import annotations
 
-import os
+import logging
+import pickle
 import re
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -17,11 +22,18 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from f1tenth_mj import files
 from f1tenth_mj.planners.modification import POLICY_KEYS
 from f1tenth_mj.rl.config import NetworkConfig
 from f1tenth_mj.rl.factories import make_actor
 
+log = logging.getLogger(__name__)
+
 CHECKPOINT_DIR = "checkpoints"
+KEEP_REPLAYS = 2
+"""Replay buffers kept: the newest checkpoint's and the previous one's, to fall back on."""
+DAMAGED = ".damaged"
+"""Suffix a checkpoint file gets when a resume finds it cut short or corrupt (kept, never deleted)."""
 _STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 # The run identity a checkpoint must match to be resumed or evaluated as this run.
@@ -40,20 +52,20 @@ def replay_path(run_dir: Path, step: int) -> Path:
 
 def _atomic_save(obj: Any, path: Path) -> None:
     """torch.save through a temporary file, so an interruption never leaves half a file."""
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with files.replacing(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def save_checkpoint(run_dir: Path, step: int, state: dict[str, Any], replay_state: dict[str, Any]) -> Path:
-    """Write the checkpoint and replay buffer of `step`; older replay buffers are removed afterwards."""
+    """Write the checkpoint and replay buffer of `step`; then only the KEEP_REPLAYS newest replay buffers stay."""
     folder = Path(run_dir) / CHECKPOINT_DIR
     folder.mkdir(parents=True, exist_ok=True)
     _atomic_save(replay_state, replay_path(run_dir, step))
     path = checkpoint_path(run_dir, step)
     _atomic_save(state, path)
+    keep = {replay_path(run_dir, s) for s in _paired_steps(run_dir)[-KEEP_REPLAYS:]}
     for old in folder.glob("replay_*.pt"):
-        if old != replay_path(run_dir, step):
+        if old not in keep:
             old.unlink()
     return path
 
@@ -65,26 +77,83 @@ def checkpoint_steps(run_dir: Path) -> list[int]:
     return sorted(int(m.group(1)) for m in matches if m)
 
 
+def _paired_steps(run_dir: Path) -> list[int]:
+    return [s for s in checkpoint_steps(run_dir) if replay_path(run_dir, s).is_file()]
+
+
+def damage(path: Path) -> str | None:
+    """Why a checkpoint file cannot be read back whole (cut short, a corrupt byte), or None when it is intact."""
+    try:
+        with zipfile.ZipFile(path) as archive:  # torch.save writes a zip archive with a CRC per entry
+            bad = archive.testzip()
+    except (OSError, zipfile.BadZipFile, EOFError) as error:
+        return str(error) or type(error).__name__
+    return None if bad is None else f"entry {bad} fails its checksum"
+
+
 def latest_resumable(run_dir: Path) -> int:
-    """Step of the newest checkpoint that has its replay buffer beside it."""
-    steps = [s for s in checkpoint_steps(run_dir) if replay_path(run_dir, s).is_file()]
-    if not steps:
-        raise ValueError(f"no resumable checkpoint (step_N.pt with replay_N.pt) in {Path(run_dir) / CHECKPOINT_DIR}")
-    return steps[-1]
+    """Step of the newest checkpoint that reads back whole with its replay buffer. A damaged newer pair is renamed
+    `*.damaged` (kept, out of the way of the run's next checkpoints) and the fallback is logged."""
+    run_dir = Path(run_dir)
+    steps = _paired_steps(run_dir)
+    for step in reversed(steps):
+        paths = (checkpoint_path(run_dir, step), replay_path(run_dir, step))
+        problems = [f"{p.name} ({reason})" for p in paths if (reason := damage(p)) is not None]
+        if not problems:
+            if step != steps[-1]:
+                log.warning(f"{run_dir}: resuming from the intact checkpoint of step {step}")
+            return step
+        for path in paths:
+            path.rename(path.with_name(path.name + DAMAGED))
+        log.warning(f"{run_dir}: checkpoint of step {step} is damaged, kept as *{DAMAGED}: {'; '.join(problems)}")
+    folder = run_dir / CHECKPOINT_DIR
+    if steps:
+        raise ValueError(f"no intact checkpoint (step_N.pt with replay_N.pt) left in {folder}")
+    raise ValueError(f"no resumable checkpoint (step_N.pt with replay_N.pt) in {folder}")
+
+
+def prepare_run_dir(run_dir: Path, resume: bool) -> int | None:
+    """Checks (and makes) a training run's folder: the step to resume from, or None to start at step 0.
+
+    A run stopped before its first checkpoint holds nothing to continue: `--out` and `--resume` both start it
+    afresh (its logs are emptied), saying so. A folder with checkpoints is only ever resumed.
+    """
+    run_dir = Path(run_dir)
+    steps = checkpoint_steps(run_dir)
+    if resume:
+        if not run_dir.is_dir():
+            raise ValueError(f"cannot resume {run_dir}: no such folder")
+        if steps:
+            return latest_resumable(run_dir)
+        log.warning(f"{run_dir} has no checkpoint yet (stopped before its first): starting its run at step 0")
+        return None
+    if steps:
+        raise ValueError(f"{run_dir} already holds a run (checkpoints up to step {steps[-1]}); "
+                         f"pass --resume {run_dir} to continue it")
+    if (run_dir / "episodes.csv").exists():
+        log.warning(f"{run_dir} holds a run stopped before its first checkpoint: starting afresh in its place")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return None
 
 
 def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path) -> None:
-    """Refuse a checkpoint of another task, track, simulator or network shape, naming both values."""
+    """Refuse a checkpoint of another task, track, simulator or network shape, naming both values. Only the
+    META_KEYS that `expected` holds are compared (a run folder's config.json does not know obs_dim)."""
     for key in META_KEYS:
-        if saved.get(key) != expected.get(key):
+        if key in expected and saved.get(key) != expected[key]:
             raise ValueError(
-                f"checkpoint {path} has {key}={saved.get(key)!r} but this run has {key}={expected.get(key)!r}"
+                f"checkpoint {path} has {key}={saved.get(key)!r} but its run has {key}={expected[key]!r}"
             )
 
 
 def load_checkpoint(path: Path, expected_meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Read a checkpoint (weights only), refusing one whose identity differs from `expected_meta`."""
-    state = torch.load(path, weights_only=True)
+    """Read a checkpoint (weights only), refusing a damaged one or one whose identity differs from `expected_meta`."""
+    try:
+        state = torch.load(path, weights_only=True)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
+        raise ValueError(f"checkpoint {path} cannot be read: {error}") from None
+    if not isinstance(state, dict) or not isinstance(state.get("meta"), dict):
+        raise ValueError(f"{path} is not a checkpoint of this project (no meta)")
     if expected_meta is not None:
         check_meta(state["meta"], expected_meta, path)
     return state
@@ -111,9 +180,9 @@ class Policy:
         return out["action"].numpy().astype(np.float32)
 
 
-def load_policy(path: Path) -> Policy:
-    """The deterministic actor of a checkpoint file, ready to drive a task."""
-    state = load_checkpoint(path)
+def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
+    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint)."""
+    state = load_checkpoint(path, expected_meta)
     meta = state["meta"]
     network = NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
     actor = make_actor(meta["obs_dim"], meta["action_dim"], network)

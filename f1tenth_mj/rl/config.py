@@ -14,6 +14,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from f1tenth_mj import files
+
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
 WARMUP_POLICIES = ("uniform", "actor")
 NOISE_KINDS = ("gaussian", "ou", "held")
@@ -205,8 +207,8 @@ class TrainConfig:
         return cls(**sections)
 
     def save(self, path: Path) -> None:
-        """Write the config as JSON."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        """Write the config as JSON, replacing the file at once (a resume rewrites it)."""
+        files.write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:

@@ -12,6 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from f1tenth_mj import files  # noqa: E402
+
 EPISODE_FIELDS = (
     "episode", "step", "return", "length", "lap_time", "completed", "crashed", "physics_failure", "truncated"
 )
@@ -19,43 +21,55 @@ UPDATE_FIELDS = ("step", "updates", "critic_loss", "actor_loss")
 
 
 class CsvLog:
-    """An append-only CSV file with a fixed header, flushed after every row."""
+    """An append-only CSV file with a fixed header, flushed after every row; rewritten only whole (atomically).
 
-    def __init__(self, path: Path, fields: Sequence[str]):
+    `float_digits` significant digits per float (None: as many as give the float back exactly).
+    """
+
+    def __init__(self, path: Path, fields: Sequence[str], float_digits: int | None = 6):
         self.path = Path(path)
         self.fields = tuple(fields)
-        if not self.path.is_file():
-            self.path.write_text(",".join(self.fields) + "\n")
-        elif self.path.read_text().splitlines()[0] != ",".join(self.fields):
+        self.float_digits = float_digits
+        text = self.path.read_text() if self.path.is_file() else ""
+        header, newline, _ = text.partition("\n")
+        if not newline:  # new, or cut before its header was complete
+            files.write_text(self.path, ",".join(self.fields) + "\n")
+        elif header != ",".join(self.fields):
             raise ValueError(f"{self.path} does not have the header {','.join(self.fields)}")
+        elif not text.endswith("\n"):  # the last row was cut short by an interruption: drop it
+            files.write_text(self.path, text[: text.rindex("\n") + 1])
 
     def rows(self) -> list[dict[str, str]]:
-        """All rows as written (strings)."""
+        """All complete rows as written (strings); a row missing a value is left out."""
         with self.path.open(newline="") as f:
-            return list(csv.DictReader(f))
+            return [r for r in csv.DictReader(f) if all(r.get(k) not in (None, "") for k in self.fields)]
 
     def append(self, row: dict[str, object]) -> None:
         """Write one row; a missing or extra field raises ValueError."""
         if set(row) != set(self.fields):
             raise ValueError(f"row fields {sorted(row)} differ from {sorted(self.fields)}")
         with self.path.open("a", newline="") as f:
-            csv.writer(f).writerow(_format(row[k]) for k in self.fields)
+            csv.writer(f).writerow(_format(row[k], self.float_digits) for k in self.fields)
+
+    def rewrite(self, rows: Sequence[dict[str, object]]) -> None:
+        """Replace the rows (as `rows` returns them, or values as `append` takes them) at once: an interruption
+        leaves the old file or the new one, never a part."""
+        with files.replaced(self.path, newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(self.fields)
+            writer.writerows([_format(r[k], self.float_digits) for k in self.fields] for r in rows)
 
     def keep_only(self, keep: Callable[[dict[str, str]], bool]) -> None:
         """Drop the rows `keep` rejects (those written after the checkpoint a run resumes from)."""
-        rows = [r for r in self.rows() if keep(r)]
-        with self.path.open("w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(self.fields)
-            writer.writerows([r[k] for k in self.fields] for r in rows)
+        self.rewrite([r for r in self.rows() if keep(r)])
 
 
-def _format(value: object) -> str:
-    """Compact text for a CSV cell: floats with 6 significant digits, bools as 0/1."""
+def _format(value: object, float_digits: int | None = 6) -> str:
+    """Compact text for a CSV cell: floats with `float_digits` significant digits (None: exact), bools as 0/1."""
     if isinstance(value, bool):
         return str(int(value))
     if isinstance(value, float):
-        return f"{value:.6g}"
+        return repr(value) if float_digits is None else f"{value:.{float_digits}g}"
     return str(value)
 
 

@@ -117,14 +117,9 @@ def _stack_optimizer_states(states: Sequence[dict[str, Any]], axis: int) -> dict
     return {"state": stacked, "param_groups": first["param_groups"]}
 
 
-def _prepare_run_dir(run_dir: Path, resume: bool) -> None:
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if not resume and ((run_dir / "episodes.csv").exists() or checkpoint.checkpoint_steps(run_dir)):
-        raise ValueError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it")
-
-
-def _resume_step(run_dirs: Sequence[Path]) -> int:
-    steps = {d: checkpoint.latest_resumable(d) for d in run_dirs}
+def _resume_step(run_dirs: Sequence[Path], resume: bool) -> int | None:
+    """Checks (and makes) every member's folder: the one step they all resume from, or None to start at step 0."""
+    steps = {d: checkpoint.prepare_run_dir(d, resume) for d in run_dirs}
     if len(set(steps.values())) > 1:
         listed = ", ".join(f"{d}: {s}" for d, s in steps.items())
         raise ValueError(f"a population resumes from one step, but its members' last checkpoints differ ({listed})")
@@ -158,16 +153,14 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     run_dirs = [Path(d) for d in run_dirs]
     if len(run_dirs) != len(configs) or len(set(d.resolve() for d in run_dirs)) != len(run_dirs):
         raise ValueError(f"a population needs one distinct run folder per member, got {[str(d) for d in run_dirs]}")
-    for run_dir in run_dirs:
-        _prepare_run_dir(run_dir, resume)
+    resume_step = _resume_step(run_dirs, resume)
     torch.set_num_threads(1)  # small networks: one thread is fastest and keeps runs reproducible
     shared, members = configs[0], len(configs)
     seeds = [c.env.seed for c in configs]
 
     states = None
     counters = {"steps": 0, "updates": 0, "episodes": [0] * members}
-    if resume:
-        resume_step = _resume_step(run_dirs)
+    if resume_step is not None:
         states = [checkpoint.load_checkpoint(checkpoint.checkpoint_path(d, resume_step)) for d in run_dirs]
         counters = {
             "steps": resume_step,
