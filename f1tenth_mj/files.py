@@ -12,17 +12,18 @@ from typing import IO
 
 
 @contextlib.contextmanager
-def replacing(path, suffix: str = "") -> Iterator[Path]:
-    """A temporary path beside `path` (ending in `suffix`) that replaces `path` once the block succeeds; on
-    failure it is removed and `path` is as it was. Writers that want a path rather than a file (torch, video)."""
+def replacing(path) -> Iterator[Path]:
+    """A temporary path beside `path` that replaces `path` once the block succeeds; on failure it is removed and
+    `path` is as it was. For writers that want a path rather than a file (torch, video); the temporary name is
+    hidden (a leading dot) and ends in `path`'s own suffix, for writers that choose their format by it."""
     path = Path(path)
-    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix + ".tmp")
+    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
     os.close(handle)
     tmp = Path(name)
     tmp.chmod(_mode_of(path))  # mkstemp makes it private; the result gets the permissions a plain open gives
     try:
         yield tmp
-        with tmp.open("rb+") as f:  # on disk before the rename: a power cut must not leave an empty file
+        with tmp.open("rb") as f:  # on disk before the rename: a power cut must not leave an empty file
             os.fsync(f.fileno())
         os.replace(tmp, path)
     finally:
@@ -49,12 +50,6 @@ def write_text(path, text: str) -> None:
     """Replaces a text file at once: a reader (or an interruption) never sees half of it."""
     with replaced(path) as f:
         f.write(text)
-
-
-def is_temporary(path) -> bool:
-    """Whether a file is a leftover of an interrupted `replacing`."""
-    name = Path(path).name
-    return name.startswith(".") and name.endswith(".tmp")
 
 
 @contextlib.contextmanager

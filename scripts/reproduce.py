@@ -18,10 +18,14 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: videos render offscreen
 
+import tasks as suite  # noqa: E402
+from f1tenth_mj import cli_errors  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.engines import ENGINES  # noqa: E402
+from f1tenth_mj.envs import load_course  # noqa: E402
 from f1tenth_mj.experiments import Protocol, readme_tables, reproduce  # noqa: E402
-from f1tenth_mj.readme import replace_block  # noqa: E402
+from f1tenth_mj.readme import check_block, replace_block  # noqa: E402
+from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -30,13 +34,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--track", help="built-in track name or map YAML (default: oval_small with --quick)")
     parser.add_argument("--quick", action="store_true", help="small version: one seed, few steps and laps")
     parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--tasks", nargs="+", help="reward signals to train (default: all six)")
-    parser.add_argument("--seeds", type=int, nargs="+", help="training seeds (default 0 1 2)")
-    parser.add_argument("--simulators", nargs="+", help="simulators (default: kinematic mujoco)")
-    parser.add_argument("--steps", type=int, help="training steps per run (default 100000)")
-    parser.add_argument("--laps-no-obstacles", type=int, help="Benchmark 1 episodes per agent (default 10)")
-    parser.add_argument("--laps-obstacles", type=int, help="Benchmark 2 episodes per agent (default 1000)")
-    parser.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    parser.add_argument("--tasks", nargs="+", choices=suite.ALL_TASKS, metavar="TASK",
+                        help=f"reward signals to train (default: all six: {', '.join(suite.ALL_TASKS)})")
+    parser.add_argument("--seeds", type=cli_errors.nonnegative_int, nargs="+", help="training seeds (default 0 1 2)")
+    parser.add_argument("--simulators", nargs="+", choices=SIMULATORS, help="simulators (default: kinematic mujoco)")
+    parser.add_argument("--steps", type=cli_errors.positive_int, help="training steps per run (default 100000)")
+    parser.add_argument("--laps-no-obstacles", type=cli_errors.positive_int,
+                        help="Benchmark 1 episodes per agent (default 10)")
+    parser.add_argument("--laps-obstacles", type=cli_errors.positive_int,
+                        help="Benchmark 2 episodes per agent (default 1000)")
+    parser.add_argument("--workers", type=cli_errors.positive_int, help="parallel processes (default 2)")
     parser.add_argument("--engine", choices=ENGINES, default="local",
                         help="where the work runs: local processes (default) or a Ray cluster")
     parser.add_argument("--address", help="Ray cluster to join with --engine ray: auto or HOST:PORT (default: start one here)")
@@ -47,17 +54,28 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("give --track MAP_OR_NAME, or --quick for the built-in oval_small")
     if args.address is not None and args.engine != "ray":
         parser.error(f"--address {args.address} needs --engine ray")
+    with cli_errors.usage(parser):  # everything checked before hours of work and before any file is written
+        args.protocol = protocol_from_flags(args)
+        load_course(args.protocol.track)
+        if args.readme:
+            check_block(args.readme, "results")
+        cli_errors.check_writable(args.out)
     return args
+
+
+def protocol_from_flags(args) -> Protocol:
+    """The protocol (or --quick's) with the options given."""
+    protocol = Protocol.quick(args.track or "oval_small") if args.quick else Protocol(track=args.track)
+    overrides = {name: getattr(args, name) for name in
+                 ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
+                 if getattr(args, name) is not None}
+    return dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
 
 
 def main(argv=None) -> dict:
     """Builds the protocol from the flags and runs it."""
     args = parse_args(argv)
-    protocol = Protocol.quick(args.track or "oval_small") if args.quick else Protocol(track=args.track)
-    overrides = {name: getattr(args, name) for name in
-                 ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
-                 if getattr(args, name) is not None}
-    protocol = dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
+    protocol = args.protocol
     summary = reproduce(protocol, args.out, engine=args.engine, address=args.address, fresh=args.fresh)
     if args.readme:
         replace_block(args.readme, "results", readme_tables(summary, args.out, args.readme))
@@ -68,4 +86,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli_errors.run(main)

@@ -17,6 +17,7 @@ import math
 import re
 from pathlib import Path
 
+from f1tenth_mj import cli_errors
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation.agents import AgentSpec
@@ -29,18 +30,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--track", required=True, help="built-in track name or map YAML path for the closed loop")
     parser.add_argument("--agents", nargs="*", default=[], metavar="RUN_DIR", help="training run directories")
-    parser.add_argument("--laps", type=int, default=10, help="episodes per agent and simulator, the same seeds in both")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' obstacles")
+    parser.add_argument("--laps", type=cli_errors.positive_int, default=10,
+                        help="episodes per agent and simulator, the same seeds in both")
+    parser.add_argument("--seed", type=cli_errors.nonnegative_int, default=0, help="seed of the episodes' obstacles")
     parser.add_argument("--obstacles", action="store_true", help="random obstacles per episode (Benchmark 2)")
-    parser.add_argument("--distance", type=float, default=open_loop.VALIDITY_DISTANCE,
+    parser.add_argument("--distance", type=cli_errors.positive_float, default=open_loop.VALIDITY_DISTANCE,
                         help="driving after a step steer over which the paths must stay within a car width (m)")
-    parser.add_argument("--sweep-speeds", type=float, nargs="+", default=list(open_loop.SWEEP_SPEEDS),
-                        help="speeds of the validity sweep's step steers (m/s)")
-    parser.add_argument("--sweep-accels", type=float, nargs="+", default=list(open_loop.SWEEP_ACCELS),
+    parser.add_argument("--sweep-speeds", type=cli_errors.positive_float, nargs="+",
+                        default=list(open_loop.SWEEP_SPEEDS), help="speeds of the validity sweep's step steers (m/s)")
+    parser.add_argument("--sweep-accels", type=cli_errors.positive_float, nargs="+",
+                        default=list(open_loop.SWEEP_ACCELS),
                         help="nominal kinematic lateral accelerations of the validity sweep (m/s^2)")
-    parser.add_argument("--workers", type=int, default=2, help="parallel worker processes for the closed loop")
+    parser.add_argument("--workers", type=cli_errors.positive_int, default=2,
+                        help="parallel worker processes for the closed loop")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    with cli_errors.usage(parser):  # everything checked before minutes of work and before any file is written
+        load_course(str(args.track))
+        for agent in args.agents:
+            AgentSpec.parse(agent).check()
+            transfer.trained_in(agent)
+        cli_errors.check_writable(args.out)
+    return args
 
 
 def _file_name(text: str) -> str:
@@ -91,9 +102,6 @@ def run_closed_loop(out: Path, args, agents: list[str], params: VehicleParams) -
 def main(argv=None) -> dict:
     """Runs the three comparisons, writes every table and figure to --out, prints the JSON summary."""
     args = parse_args(argv)
-    for agent in args.agents:  # fail on a bad run directory before any work
-        AgentSpec.parse(agent)
-        transfer.trained_in(agent)
     args.out.mkdir(parents=True, exist_ok=True)
     params = VehicleParams()
     summary = dict(track=str(args.track), laps=args.laps, seed=args.seed, obstacles=args.obstacles,
@@ -117,4 +125,4 @@ def _finite(value):
 
 
 if __name__ == "__main__":
-    main()
+    cli_errors.run(main)
