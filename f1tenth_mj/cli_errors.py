@@ -85,12 +85,12 @@ def check_writable(folder) -> None:
         raise ValueError(f"cannot write into {folder}: {existing} is not writable")
 
 
-def run(main: Callable[[], object]) -> None:
-    """Runs a script's main: a ValueError or OSError ends the process with one line `script: message` (exit 1),
-    Ctrl-C with one line (exit 130; the KeyboardInterrupt's message, if any, says what was kept)."""
+def run(main: Callable[[list[str] | None], object], argv: list[str] | None = None) -> None:
+    """Runs a script's `main(argv)`: a ValueError or OSError ends the process with one line `script: message`
+    (exit 1), Ctrl-C with one line (exit 130; the KeyboardInterrupt's message, if any, says what was kept)."""
     prog = Path(main.__code__.co_filename).name
     try:
-        main()
+        main(argv)
     except KeyboardInterrupt as interrupt:
         print(f"{prog}: interrupted{': ' + one_line(interrupt) if str(interrupt) else ''}", file=sys.stderr)
         sys.exit(INTERRUPTED)
