@@ -2,7 +2,13 @@
 
 import json
 import math
+import os
 import runpy
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,3 +129,115 @@ def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys):
     for name in ("comparison.md", "comparison.csv", "comparison.png", "trajectory_pure_pursuit.png",
                  "trajectory_follow_the_gap.png"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_finished_episodes_are_kept_and_only_the_others_run(pure_pursuit_episodes):
+    seen = []
+    episodes = benchmark.evaluate(_setup("pure_pursuit"), laps=6, workers=2, finished=pure_pursuit_episodes[:4],
+                                  on_episode=seen.append)
+    assert _same(episodes, pure_pursuit_episodes)
+    assert sorted(e.episode for e in seen) == [4, 5]
+    with pytest.raises(ValueError, match="not one of the 2 episodes"):
+        benchmark.evaluate(_setup("pure_pursuit"), laps=2, workers=1, finished=pure_pursuit_episodes[:4])
+
+
+def _evaluate_script(out, *agents, laps=3, force=False):
+    argv = [*agents, "--track", TRACK, "--simulator", "kinematic", "--obstacles", "--seed", "3", "--laps", str(laps),
+            "--workers", "1", "--out", str(out), "--no-progress"] + (["--force"] if force else [])
+    return runpy.run_path(str(REPO / "scripts" / "evaluate.py"))["main"](argv)
+
+
+def test_an_interrupted_evaluation_keeps_its_episodes_and_the_rerun_finishes_it(tmp_path, monkeypatch,
+                                                                                 pure_pursuit_episodes):
+    real = benchmark.Evaluator.episode
+
+    def interrupted_at_4(self, index, on_step=None):
+        if index == 4:
+            raise KeyboardInterrupt
+        return real(self, index, on_step)
+
+    monkeypatch.setattr(benchmark.Evaluator, "episode", interrupted_at_4)
+    with pytest.raises(KeyboardInterrupt, match="4 finished episodes kept"):
+        _evaluate_script(tmp_path, "pure_pursuit", laps=6)
+    assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 1 + 4
+    assert not (tmp_path / "summary.json").exists()
+    monkeypatch.undo()
+    ran = []
+    monkeypatch.setattr(benchmark.Evaluator, "episode", lambda self, i, on_step=None: ran.append(i) or real(self, i, on_step))
+    summary = _evaluate_script(tmp_path, "pure_pursuit", laps=6)
+    assert ran == [4, 5, 0]  # the missing episodes, then episode 0 again for the trajectory figure
+    assert summary == benchmark.summarize(pure_pursuit_episodes, **{k: summary[k] for k in (
+        "task", "track", "simulator", "obstacles", "seed", "wall_s")})
+    rows = (tmp_path / "episodes.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[1] for r in rows] == [str(i) for i in range(6)]
+    assert float(rows[2].split(",")[4]) == pure_pursuit_episodes[2].time  # exact: what a resume reads back
+
+
+def test_a_finished_evaluation_is_replaced_only_with_force_and_leaves_no_stale_figure(tmp_path):
+    _evaluate_script(tmp_path, "pure_pursuit", "follow_the_gap", laps=1)
+    assert (tmp_path / "trajectory_follow_the_gap.png").is_file()
+    with pytest.raises(SystemExit):  # argparse: usage error
+        _evaluate_script(tmp_path, "pure_pursuit", laps=1)
+    summary = _evaluate_script(tmp_path, "pure_pursuit", laps=2, force=True)
+    assert summary["laps"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "episodes.csv", "evaluation.json", "summary.json", "trajectory_pure_pursuit.png"]
+
+
+def test_an_unfinished_evaluation_of_another_request_is_refused(tmp_path, capsys):
+    (tmp_path / "evaluation.json").write_text(json.dumps({"agents": ["follow_the_gap"]}))
+    with pytest.raises(SystemExit):
+        _evaluate_script(tmp_path, "pure_pursuit", laps=1)
+    assert "holds an unfinished evaluation of another request: agents ['follow_the_gap']" in capsys.readouterr().err
+
+
+
+def _living_descendants(pid: int) -> set[int]:
+    """The processes below `pid` that still run (zombies excluded), read from /proc."""
+    children = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, parent = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except OSError:
+            continue
+        if state != "Z":
+            children.setdefault(int(parent), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGKILL])
+def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tmp_path, stop):
+    argv = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "pure_pursuit", "--track", TRACK, "--simulator",
+            "kinematic", "--obstacles", "--laps", "100000", "--workers", "2", "--out", str(tmp_path), "--no-progress"]
+    # A session of its own: Ctrl-C reaches the whole process group, as in a terminal.
+    process = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               text=True, cwd=REPO)
+    episodes = tmp_path / "episodes.csv"
+    deadline = time.monotonic() + 120
+    while not (episodes.is_file() and len(episodes.read_text().splitlines()) > 5) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = _living_descendants(process.pid)
+    assert len(workers) >= 3  # the forkserver and two workers at least
+    if stop == signal.SIGINT:
+        os.killpg(process.pid, signal.SIGINT)
+    else:
+        process.kill()
+    process.wait(timeout=60)
+    deadline = time.monotonic() + 10
+    while workers & _living_descendants(1) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not workers & _living_descendants(1), "workers outlived their parent"
+    kept = len(episodes.read_text().splitlines()) - 1
+    assert kept > 5
+    if stop == signal.SIGINT:
+        assert process.returncode == 130
+        err = process.stderr.read()
+        assert err == (f"evaluate.py: interrupted: {kept} finished episodes kept in {episodes}; the same command "
+                       "(without --force) continues from them\n")
+    process.stderr.close()

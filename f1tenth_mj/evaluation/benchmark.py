@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import itertools
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -298,11 +299,16 @@ def _evaluate_in_workers(setup: Setup, todo: list[int], workers: int, record: Ca
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([__name__])
     pool = concurrent.futures.ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker, (setup,))
+    queue = iter(todo)
     try:
-        # One episode per task, taken as it ends: an interruption loses no finished episode.
-        futures = [pool.submit(_worker_episode, index) for index in todo]
-        for future in concurrent.futures.as_completed(futures):
-            record(future.result())
+        # One episode per task, a few queued per worker, each taken as it ends: an interruption loses no
+        # finished episode and has little to cancel.
+        running = {pool.submit(_worker_episode, index) for index in itertools.islice(queue, 2 * workers)}
+        while running:
+            done, running = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in done:
+                record(future.result())
+                running |= {pool.submit(_worker_episode, index) for index in itertools.islice(queue, 1)}
     except BaseException:
         _stop(pool)
         raise
