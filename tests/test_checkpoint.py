@@ -121,5 +121,5 @@ def test_a_checkpoint_of_another_run_is_refused_for_evaluation(tmp_path):
     config = json.loads((run / "config.json").read_text())
     config["env"]["task"] = "distance_centerline"  # the folder now claims another task than its checkpoint
     (run / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="task='cth_mincurve' but its run has task='distance_centerline'"):
+    with pytest.raises(ValueError, match="task='cth_mincurve' but this run has task='distance_centerline'"):
         AgentSpec.parse(str(run)).check()

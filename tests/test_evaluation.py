@@ -241,3 +241,19 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tm
         assert err == (f"evaluate.py: interrupted: {kept} finished episodes kept in {episodes}; the same command "
                        "(without --force) continues from them\n")
     process.stderr.close()
+
+
+def test_stopping_a_pool_ends_its_workers_mid_episode():
+    import concurrent.futures
+    import multiprocessing
+
+    pool = concurrent.futures.ProcessPoolExecutor(2, multiprocessing.get_context("spawn"))
+    futures = [pool.submit(time.sleep, 600) for _ in range(4)]
+    deadline = time.monotonic() + 60
+    while not all(f.running() for f in futures[:2]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    processes = list(pool._processes.values())
+    benchmark._stop(pool)
+    for process in processes:
+        process.join(timeout=10)
+    assert not any(p.is_alive() for p in processes)

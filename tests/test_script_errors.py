@@ -90,7 +90,8 @@ def test_an_error_met_while_working_is_one_line_with_exit_status_1(tmp_path, cap
     (run / "checkpoints" / "step_0000100.pt").write_bytes(b"")
     code, err = _fails("train", ["--out", str(run), "--track", TRACK, "--simulator", "kinematic"], capsys, monkeypatch)
     # sys.exit with a message: Python prints it to stderr and exits with status 1.
-    assert code == f"train.py: {run} already holds a run (checkpoints up to step 100); pass --resume {run} to continue it"
+    assert code == (f"train.py: {run} already holds a run ({run / 'checkpoints'} holds step_0000100.pt); "
+                    f"pass --resume {run} to continue it")
 
 
 def test_interrupt_and_multi_line_messages_end_in_one_line(capsys):

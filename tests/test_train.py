@@ -107,7 +107,10 @@ def test_checkpoint_of_another_task_or_shape_is_refused(tmp_path):
 
 
 def test_a_new_run_never_overwrites_an_old_one(tmp_path):
+    # A run with a checkpoint (one stopped before its first starts afresh: tests/test_checkpoint.py).
     (tmp_path / "episodes.csv").write_text(",".join(EPISODE_FIELDS) + "\n")
+    (tmp_path / checkpoint.CHECKPOINT_DIR).mkdir()
+    (tmp_path / checkpoint.CHECKPOINT_DIR / "step_0000100.pt").write_bytes(b"")
     with pytest.raises(ValueError, match="already holds a run"):
         train(TrainConfig(), tmp_path)
 

@@ -317,8 +317,9 @@ def _evaluate_in_workers(setup: Setup, todo: list[int], workers: int, record: Ca
 
 def _stop(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     """Drops the queued episodes and ends the workers mid-episode (shutdown alone waits for them)."""
+    processes = list((pool._processes or {}).values())  # no public way before Python 3.14; shutdown forgets them
     pool.shutdown(wait=False, cancel_futures=True)
-    for process in list((pool._processes or {}).values()):  # no public way before Python 3.14
+    for process in processes:
         process.terminate()
 
 

@@ -115,18 +115,27 @@ def latest_resumable(run_dir: Path) -> int:
 def prepare_run_dir(run_dir: Path, resume: bool) -> int | None:
     """Checks (and makes) a training run's folder: the step to resume from, or None to start at step 0.
 
-    A run stopped before its first checkpoint holds nothing to continue: `--out` and `--resume` both start it
-    afresh (its logs are emptied), saying so. A folder with checkpoints is only ever resumed.
+    A run stopped before its first checkpoint was complete holds nothing to continue: `--out` and `--resume`
+    both start it afresh (its logs are emptied), saying so. A folder that ever held a checkpoint file (a step,
+    a replay buffer, a damaged one) is only ever resumed.
     """
     run_dir = Path(run_dir)
-    steps = checkpoint_steps(run_dir)
+    folder = run_dir / CHECKPOINT_DIR
+    saved = sorted(p.name for p in folder.glob("*") if not p.name.startswith(".")) if folder.is_dir() else []
     if resume:
         if not run_dir.is_dir():
             raise ValueError(f"cannot resume {run_dir}: no such folder")
-        if steps:
+        if saved:
             return latest_resumable(run_dir)
         log.warning(f"{run_dir} has no checkpoint yet (stopped before its first): starting its run at step 0")
         return None
+    if saved:
+        raise ValueError(f"{run_dir} already holds a run ({folder} holds {saved[-1]}); "
+                         f"pass --resume {run_dir} to continue it")
+    if (run_dir / "episodes.csv").exists():
+        log.warning(f"{run_dir} holds a run stopped before its first checkpoint: starting afresh in its place")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return None
     if steps:
         raise ValueError(f"{run_dir} already holds a run (checkpoints up to step {steps[-1]}); "
                          f"pass --resume {run_dir} to continue it")
@@ -142,7 +151,7 @@ def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path
     for key in META_KEYS:
         if key in expected and saved.get(key) != expected[key]:
             raise ValueError(
-                f"checkpoint {path} has {key}={saved.get(key)!r} but its run has {key}={expected[key]!r}"
+                f"checkpoint {path} has {key}={saved.get(key)!r} but this run has {key}={expected[key]!r}"
             )
 
 
