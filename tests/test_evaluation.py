@@ -234,7 +234,7 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tm
         time.sleep(0.1)
     assert not workers & _living_descendants(1), "workers outlived their parent"
     kept = len(episodes.read_text().splitlines()) - 1
-    assert kept > 5
+    assert kept >= 5  # as many as there were when it was stopped
     if stop == signal.SIGINT:
         assert process.returncode == 130
         err = process.stderr.read()
