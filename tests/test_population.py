@@ -225,3 +225,14 @@ def test_a_population_resumes_only_from_one_step(tmp_path):
     checkpoint.checkpoint_path(dirs[1], 40).unlink()
     with pytest.raises(ValueError, match="no resumable checkpoint"):
         train_population(_configs(80), dirs, resume=True)
+
+
+def test_a_member_with_a_damaged_newest_checkpoint_takes_the_population_back_a_step(tmp_path):
+    dirs, whole = [tmp_path / "a", tmp_path / "b"], [tmp_path / "wa", tmp_path / "wb"]
+    train_population(_configs(80), dirs)
+    train_population(_configs(100), whole)
+    damaged = checkpoint.checkpoint_path(dirs[1], 80)
+    damaged.write_bytes(damaged.read_bytes()[:1000])  # cut mid-write
+    train_population(_configs(100), dirs, resume=True)  # both members go back to step 40
+    for a, b in zip(dirs, whole):
+        assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()

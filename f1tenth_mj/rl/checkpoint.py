@@ -136,13 +136,6 @@ def prepare_run_dir(run_dir: Path, resume: bool) -> int | None:
         log.warning(f"{run_dir} holds a run stopped before its first checkpoint: starting afresh in its place")
     run_dir.mkdir(parents=True, exist_ok=True)
     return None
-    if steps:
-        raise ValueError(f"{run_dir} already holds a run (checkpoints up to step {steps[-1]}); "
-                         f"pass --resume {run_dir} to continue it")
-    if (run_dir / "episodes.csv").exists():
-        log.warning(f"{run_dir} holds a run stopped before its first checkpoint: starting afresh in its place")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return None
 
 
 def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path) -> None:

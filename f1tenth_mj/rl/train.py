@@ -17,7 +17,7 @@ seeded start on resume).
 from __future__ import annotations
 
 import collections
-import dataclasses
+import logging
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,6 +42,8 @@ from f1tenth_mj.rl.factories import (
 from f1tenth_mj.rl.loggers import log_episode, log_losses, make_logger
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
 from f1tenth_mj.rl.replay import PopulationReplay
+
+log = logging.getLogger(__name__)
 
 RECENT = 100
 """Episodes behind the recent completion rate (progress bar, final summary)."""
@@ -120,10 +122,19 @@ def _stack_optimizer_states(states: Sequence[dict[str, Any]], axis: int) -> dict
 def _resume_step(run_dirs: Sequence[Path], resume: bool) -> int | None:
     """Checks (and makes) every member's folder: the one step they all resume from, or None to start at step 0."""
     steps = {d: checkpoint.prepare_run_dir(d, resume) for d in run_dirs}
-    if len(set(steps.values())) > 1:
+    if len(set(steps.values())) == 1:
+        return next(iter(steps.values()))
+    # A member lost its newest pair (damaged, or the population was cut while saving): all go back to the
+    # newest step every member still holds whole.
+    common = None if None in steps.values() else min(steps.values())
+    holding = common is not None and all(
+        checkpoint.checkpoint_path(d, common).is_file() and checkpoint.replay_path(d, common).is_file() for d in run_dirs
+    )
+    if not holding:
         listed = ", ".join(f"{d}: {s}" for d, s in steps.items())
-        raise ValueError(f"a population resumes from one step, but its members' last checkpoints differ ({listed})")
-    return next(iter(steps.values()))
+        raise ValueError(f"a population resumes from one step, but its members hold no common checkpoint ({listed})")
+    log.warning(f"members' newest checkpoints differ ({sorted(set(steps.values()))}): every member resumes from step {common}")
+    return common
 
 
 def episode_row(index: int, step: int, episode_return: float, length: int, status: dict[str, float], truncated: bool):
