@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from f1tenth_mj.cli import HelpFormatter
+from f1tenth_mj.readme import check_block, replace_block
 from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_table, find_runs, plot_curves
 
 
@@ -36,14 +37,25 @@ def main() -> None:
     parser.add_argument("--track", default=None, help="Track to race on (default: each run's own).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the laps' obstacles.")
     parser.add_argument("--workers", type=positive, default=2, help="Worker processes.")
+    parser.add_argument("--readme", type=Path, default=None, help="Also write final.md into this Markdown file's block.")
+    parser.add_argument("--block", default="ablation", help="Name of the --readme block (<!-- NAME:begin -->).")
     args = parser.parse_args()
+    if args.readme is not None:
+        try:
+            check_block(args.readme, args.block)
+        except ValueError as error:
+            parser.error(str(error))
     try:
         runs = sorted({run for folder in args.runs for run in find_runs(folder)})
     except ValueError as error:
         sys.exit(f"error: {error}")
     rows = evaluate_curves(runs, args.out, args.track, args.laps, args.every, args.seed, args.workers)
     plot_curves(rows, args.out / "learning_curves.png")
-    (args.out / "final.md").write_text(final_table(rows))
+    table = final_table(rows)
+    (args.out / "final.md").write_text(table)
+    if args.readme is not None:
+        command = " ".join(["python scripts/learning_curve.py", *sys.argv[1:]])
+        replace_block(args.readme, args.block, f"Made by `{command}`.\n\n{table}")
     last = {}
     for r in rows:
         if int(r["step"]) >= last.get(r["run"], {"step": -1})["step"]:

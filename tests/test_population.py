@@ -236,3 +236,17 @@ def test_a_member_with_a_damaged_newest_checkpoint_takes_the_population_back_a_s
     train_population(_configs(100), dirs, resume=True)  # both members go back to step 40
     for a, b in zip(dirs, whole):
         assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
+
+
+def test_a_non_finite_loss_is_refused_before_any_parameter_moves():
+    from f1tenth_mj.rl.train import NonFiniteLoss
+
+    loss, updater = make_population_loss(OptimConfig(), NET, [0, 1], OBS, ACT)
+    actor_optim, critic_optim = make_optimizers(OptimConfig(), loss)
+    before = {k: v.clone() for k, v in loss.state_dict().items()}
+    batch = _batch(2)
+    batch["next", "reward"][1, 3] = float("nan")
+    with pytest.raises(NonFiniteLoss, match=r"non-finite critic loss of member\(s\) \[1\]"):
+        td3_update(batch, loss, critic_optim, actor_optim, updater, update_actor=True)
+    for key, value in loss.state_dict().items():
+        assert torch.equal(value, before[key]), key

@@ -81,6 +81,16 @@ def check_population(configs: Sequence[TrainConfig]) -> None:
                     )
 
 
+class NonFiniteLoss(ValueError):
+    """A member's TD3 loss is NaN or infinite: its update is refused before any parameter moves."""
+
+
+def _refuse_non_finite(losses: torch.Tensor, which: str) -> None:
+    if not bool(torch.isfinite(losses).all()):
+        bad = torch.nonzero(~torch.isfinite(losses)).reshape(-1).tolist()
+        raise NonFiniteLoss(f"non-finite {which} loss of member(s) {bad}: {losses.tolist()}")
+
+
 def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool):
     """One TD3 step of every member: critics always; actors and targets on delayed steps.
 
@@ -88,12 +98,14 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     member's gradient is exactly its own mean loss's. Returns the members' critic and actor losses (members,).
     """
     critic_loss = loss.value_loss(batch)[0].mean(-1)
+    _refuse_non_finite(critic_loss, "critic")
     critic_optim.zero_grad()
     critic_loss.sum().backward()
     critic_optim.step()
     if not update_actor:
         return critic_loss.detach(), None
     actor_loss = loss.actor_loss(batch)[0].mean(-1)
+    _refuse_non_finite(actor_loss, "actor")
     actor_optim.zero_grad()
     actor_loss.sum().backward()
     actor_optim.step()
@@ -288,10 +300,14 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         if counters["steps"] >= warmup and int(buffer.sizes.min()) >= shared.optim.batch_size:
             for _ in range(shared.optim.updates_per_step):
                 counters["updates"] += 1
-                critic_loss, actor_loss = td3_update(
-                    buffer.sample(shared.optim.batch_size), loss, critic_optim, actor_optim, target_updater,
-                    update_actor=counters["updates"] % shared.optim.policy_delay == 0,
-                )  # fmt: skip
+                try:
+                    critic_loss, actor_loss = td3_update(
+                        buffer.sample(shared.optim.batch_size), loss, critic_optim, actor_optim, target_updater,
+                        update_actor=counters["updates"] % shared.optim.policy_delay == 0,
+                    )  # fmt: skip
+                except NonFiniteLoss as error:
+                    raise NonFiniteLoss(f"{error} ({', '.join(str(d) for d in run_dirs)}) at step {counters['steps']}; "
+                                        "training stops, its last checkpoint is intact") from None
                 critic_losses.append(critic_loss)
                 if actor_loss is not None:
                     actor_losses.append(actor_loss)
