@@ -22,6 +22,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from f1tenth_mj import readme  # noqa: E402
+from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.evaluation import paper_agents  # noqa: E402
 from f1tenth_mj.presets import PRESETS  # noqa: E402
 from f1tenth_mj.sim import SIMULATORS  # noqa: E402
@@ -29,7 +30,7 @@ from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--agents", nargs="+", default=list(paper_agents.AGENTS), choices=list(paper_agents.AGENTS),
                         help="published agents to run (default all six)")
     parser.add_argument("--preset", nargs="+", default=["paper_code"], choices=list(PRESETS), help="presets to run in")
