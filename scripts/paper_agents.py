@@ -23,7 +23,7 @@ from pathlib import Path  # noqa: E402
 
 from f1tenth_mj import readme  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
-from f1tenth_mj.evaluation import paper_agents  # noqa: E402
+from f1tenth_mj.evaluation import paper_agents, plots  # noqa: E402
 from f1tenth_mj.presets import PRESETS  # noqa: E402
 from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 
@@ -46,6 +46,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=None, help="directory for episodes.csv (appended lap by lap) and rows.json")
     parser.add_argument("--from-rows", nargs="+", type=Path, default=None, metavar="ROWS_JSON",
                         help="table the rows.json files of earlier runs instead of running")
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="PNG of every agent's completion with obstacles beside the authors' simulator")
     parser.add_argument("--readme", type=Path, default=None,
                         help="Markdown file whose <!-- paper_agents:begin/end --> block receives the table")
     args = parser.parse_args(argv)
@@ -76,6 +78,8 @@ def main(argv=None) -> list[dict]:
     print(text)
     if args.readme is not None:
         readme.replace_block(args.readme, "paper_agents", text)
+    if args.figure is not None:
+        plots.save(plots.plot_fidelity(rows, authors), args.figure)
     print(json.dumps(rows, allow_nan=False))
     return rows
 

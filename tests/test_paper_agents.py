@@ -79,7 +79,10 @@ def test_the_script_prints_a_table_and_strict_json_last_and_refuses_bad_flags(tm
     assert json.loads(lines[-1]) == rows and rows[0]["obstacles"]["laps"] == 2 and "free" not in rows[0]
     assert any(line.startswith("| ModRefCth | paper_code | kinematic |") for line in lines)
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 1 + 2  # header and every lap
-    assert script["main"](["--from-rows", str(tmp_path / "rows.json"), "--agents-dir", str(AGENTS_DIR)]) == rows
+    figure = tmp_path / "fidelity.png"
+    assert script["main"](["--from-rows", str(tmp_path / "rows.json"), "--agents-dir", str(AGENTS_DIR),
+                           "--figure", str(figure)]) == rows
+    assert figure.stat().st_size > 0
     with pytest.raises(SystemExit):
         script["main"](["--laps", "-1", "--agents-dir", str(AGENTS_DIR)])
     assert "--laps must be non-negative, got -1" in capsys.readouterr().err

@@ -80,3 +80,25 @@ def save(ax, path) -> Path:
     ax.figure.savefig(path, dpi=120)
     plt.close(ax.figure)
     return path
+
+
+def plot_fidelity(rows: list[dict], authors: dict[str, dict[str, float]], key: str = "obstacles"):
+    """Completion with obstacles (key="obstacles") or without ("free") of each published agent, one bar per
+    preset and simulator, beside the authors' simulator's (black ticks)."""
+    agents = list(dict.fromkeys(row["agent"] for row in rows))
+    settings = list(dict.fromkeys((row["preset"], row["simulator"]) for row in rows))
+    _, ax = plt.subplots(figsize=(8, 3.5))
+    width = 0.8 / max(len(settings), 1)
+    for k, (preset, simulator) in enumerate(settings):
+        values = [next((row[key]["completion"] for row in rows if row["agent"] == agent and row.get(key)
+                        and (row["preset"], row["simulator"]) == (preset, simulator)), np.nan) for agent in agents]
+        ax.bar(np.arange(len(agents)) + (k - (len(settings) - 1) / 2) * width, values, width,
+               label=f"{preset}, {simulator}")
+    field = "completion" if key == "obstacles" else "completion_free"
+    theirs = [authors.get(agent, {}).get(field, np.nan) for agent in agents]
+    ax.scatter(np.arange(len(agents)), theirs, marker="_", s=600, color="black", zorder=3, label="authors' simulator")
+    ax.set_xticks(np.arange(len(agents)), agents)
+    ax.set_ylabel(f"completion {'with' if key == 'obstacles' else 'without'} obstacles (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7, loc="center right")
+    return ax
