@@ -87,7 +87,7 @@ def plot_fidelity(rows: list[dict], authors: dict[str, dict[str, float]], key: s
     preset and simulator, beside the authors' simulator's (black ticks)."""
     agents = list(dict.fromkeys(row["agent"] for row in rows))
     settings = list(dict.fromkeys((row["preset"], row["simulator"]) for row in rows))
-    _, ax = plt.subplots(figsize=(8, 3.5))
+    _, ax = plt.subplots(figsize=(9.5, 3.5))
     width = 0.8 / max(len(settings), 1)
     for k, (preset, simulator) in enumerate(settings):
         values = [next((row[key]["completion"] for row in rows if row["agent"] == agent and row.get(key)
@@ -100,5 +100,5 @@ def plot_fidelity(rows: list[dict], authors: dict[str, dict[str, float]], key: s
     ax.set_xticks(np.arange(len(agents)), agents)
     ax.set_ylabel(f"completion {'with' if key == 'obstacles' else 'without'} obstacles (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=7, loc="center right")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return ax
