@@ -22,14 +22,15 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from f1tenth_mj import readme  # noqa: E402
-from f1tenth_mj.evaluation import paper_agents  # noqa: E402
+from f1tenth_mj.cli import HelpFormatter  # noqa: E402
+from f1tenth_mj.evaluation import paper_agents, plots  # noqa: E402
 from f1tenth_mj.presets import PRESETS  # noqa: E402
 from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--agents", nargs="+", default=list(paper_agents.AGENTS), choices=list(paper_agents.AGENTS),
                         help="published agents to run (default all six)")
     parser.add_argument("--preset", nargs="+", default=["paper_code"], choices=list(PRESETS), help="presets to run in")
@@ -45,6 +46,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=None, help="directory for episodes.csv (appended lap by lap) and rows.json")
     parser.add_argument("--from-rows", nargs="+", type=Path, default=None, metavar="ROWS_JSON",
                         help="table the rows.json files of earlier runs instead of running")
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="PNG of every agent's completion with obstacles beside the authors' simulator")
     parser.add_argument("--readme", type=Path, default=None,
                         help="Markdown file whose <!-- paper_agents:begin/end --> block receives the table")
     args = parser.parse_args(argv)
@@ -75,6 +78,8 @@ def main(argv=None) -> list[dict]:
     print(text)
     if args.readme is not None:
         readme.replace_block(args.readme, "paper_agents", text)
+    if args.figure is not None:
+        plots.save(plots.plot_fidelity(rows, authors), args.figure)
     print(json.dumps(rows, allow_nan=False))
     return rows
 
