@@ -1,10 +1,10 @@
 """Learning curves of training runs: every checkpoint (on a grid of --every steps) raced over --laps laps with
-obstacles (Benchmark 2), completion and lap time vs training steps, the reward signals overlaid with the
+obstacles in its run's own task, completion and lap time vs training steps, the reward signals overlaid with the
 spread over seeds, and final.md: each variant (the folder above a run's task folder) at its last step, the
 mean and range over seeds. Rows are kept in OUT/learning_curves.csv as they finish; a rerun evaluates only what is
 missing. The last line printed is a JSON summary.
 
-    python scripts/learning_curve.py RUNS_FOLDER... --out DIR [--laps 200] [--every 10000] [--track MAP]
+    python scripts/learning_curve.py RUNS_FOLDER... --out DIR [--laps 200] [--every 10000]
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="Folder of learning_curves.csv and learning_curves.png.")
     parser.add_argument("--laps", type=positive, default=200, help="Laps with obstacles per checkpoint.")
     parser.add_argument("--every", type=positive, default=10_000, help="Evaluate checkpoints on this grid of steps.")
-    parser.add_argument("--track", default=None, help="Track to race on (default: each run's own).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the laps' obstacles.")
     parser.add_argument("--workers", type=positive, default=2, help="Worker processes.")
     parser.add_argument("--readme", type=Path, default=None, help="Also write final.md into this Markdown file's block.")
@@ -49,7 +48,7 @@ def main() -> None:
         runs = sorted({run for folder in args.runs for run in find_runs(folder)})
     except ValueError as error:
         sys.exit(f"error: {error}")
-    rows = evaluate_curves(runs, args.out, args.track, args.laps, args.every, args.seed, args.workers)
+    rows = evaluate_curves(runs, args.out, args.laps, args.every, args.seed, args.workers)
     plot_curves(rows, args.out / "learning_curves.png")
     table = final_table(rows)
     (args.out / "final.md").write_text(table)

@@ -1,7 +1,9 @@
 """Learning curves: every checkpoint of training runs evaluated on laps with obstacles (Benchmark 2).
 
-`learning_curves.csv` holds one row per (run, checkpoint step): completion rate and mean lap time over the
-same seeded laps for every checkpoint, so the curves compare step by step. Rows are appended as they finish
+Each checkpoint races in its run's own task (reward signal, preset, speed rule, beams: what it trained in),
+from the start line, with the obstacles of the evaluation seed. `learning_curves.csv` holds one row per
+(run, checkpoint step): completion rate and mean lap time over the same seeded laps for every checkpoint, so
+the curves compare step by step. Rows are appended as they finish
 and a rerun skips the (run, step) pairs already there. The figure overlays the reward signals: the mean over
 a task's seeds, with the range over seeds shaded.
 """
@@ -20,7 +22,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from f1tenth_mj.evaluation.benchmark import Setup, evaluate, summarize  # noqa: E402
+import concurrent.futures  # noqa: E402
+import multiprocessing  # noqa: E402
+
+import tasks  # noqa: E402
+from f1tenth_mj.evaluation.paper_agents import run_laps, summary  # noqa: E402
+from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 
 FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
@@ -52,10 +59,24 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def evaluate_curves(
-    runs: Sequence[Path], out: Path, track: str | None, laps: int, every: int, seed: int = 0, workers: int = 2
-) -> list[dict[str, str]]:
-    """Evaluate every checkpoint step of `runs` not yet in OUT/learning_curves.csv; returns all rows."""
+def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
+    """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task."""
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
+
+    env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
+    options = {**env_cfg.task_options(), "obstacles": True, "seed": seed, "start": "line"}
+    env = tasks.load(env_cfg.task, **options)
+    policy = checkpoint.load_policy(checkpoint.checkpoint_path(run, step))
+    result = summary(run_laps(env, policy, laps))
+    return {
+        "run": str(run), "task": env_cfg.task, "seed": env_cfg.seed, "simulator": env_cfg.simulator, "step": step,
+        "laps": laps, "completion_rate": result["completion"] / 100, "mean_laptime_s": result["lap_time"],
+    }  # fmt: skip
+
+
+def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed: int = 0, workers: int = 2) -> list[dict[str, str]]:
+    """Evaluate every checkpoint step of `runs` not yet in OUT/learning_curves.csv (appending each row as it
+    finishes); returns all rows."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "learning_curves.csv"
@@ -63,17 +84,12 @@ def evaluate_curves(
     done = {(r["run"], int(r["step"])) for r in rows}
     if not path.is_file():
         path.write_text(",".join(FIELDS) + "\n")
-    for run in runs:
-        env = json.loads((run / "config.json").read_text())["env"]
-        for step in checkpoint_steps(run, every):
-            if (str(run), step) in done:
-                continue
-            setup = Setup(f"{run}:{step}", track or env["track"], env["simulator"], obstacles=True, seed=seed)
-            summary = summarize(evaluate(setup, laps, workers=workers))
-            row = {
-                "run": str(run), "task": env["task"], "seed": env["seed"], "simulator": env["simulator"], "step": step,
-                "laps": laps, "completion_rate": summary["completion_rate"], "mean_laptime_s": summary["mean_laptime_s"],
-            }  # fmt: skip
+    todo = [(run, step) for run in runs for step in checkpoint_steps(run, every) if (str(run), step) not in done]
+    context = multiprocessing.get_context("forkserver")
+    with concurrent.futures.ProcessPoolExecutor(workers, context) as pool:
+        futures = [pool.submit(evaluate_checkpoint, run, step, laps, seed) for run, step in todo]
+        for future in concurrent.futures.as_completed(futures):
+            row = future.result()
             with path.open("a", newline="") as f:
                 csv.DictWriter(f, FIELDS).writerow(row)
             rows.append({k: str(v) for k, v in row.items()})
