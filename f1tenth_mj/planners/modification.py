@@ -66,10 +66,14 @@ class ModificationPlanner:
 
     def references(self, follower_refs: tuple[float, float], action, state: SimState | None = None) -> tuple[float, float]:
         """The modified (speed, steering) references for a network action in [-1, 1] (the "lateral_accel" rule
-        reads the car's speed and steering from state)."""
+        reads the car's speed and steering from state). A non-finite action gives NaN references, which both
+        simulators flag as a physics failure: clipped, an infinity would pass for full lock."""
         pp_speed, pp_steering = follower_refs
         delta_max = self.params.max_steering
-        correction = float(np.asarray(action, dtype=np.float64).reshape(-1)[0]) * delta_max
+        action = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(action):
+            return math.nan, math.nan
+        correction = action * delta_max
         steering = float(np.clip(pp_steering + correction, -delta_max, delta_max))
         if self.speed_rule == "raceline":
             return pp_speed, steering
@@ -87,8 +91,6 @@ class ModificationPlanner:
     def steering_speed(self, steering: float) -> float:
         """The speed of the "steering" rule: the planner's cap, or f_s of the friction-limited speed of the turn."""
         tan = math.tan(abs(steering))
-        if not math.isfinite(tan):  # a NaN action: the simulator flags the step, the speed only has to be a number
-            return self.v_max_planner
         mu = self.params.plan_grip * self.params.friction
         limit = self.f_s * math.sqrt(mu * GRAVITY * self.params.wheelbase / tan) if tan > 0 else math.inf
         return min(self.v_max_planner, limit)

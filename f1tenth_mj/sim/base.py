@@ -110,7 +110,33 @@ class SimState:
     crashed: bool
     """The car touched a wall or an obstacle."""
     physics_failure: bool
-    """The physics diverged (NaN, or a MuJoCo warning); the state is not trustworthy."""
+    """The physics diverged (NaN, a MuJoCo warning, a non-finite reference, or the car out of the world's bounds);
+    the state is not trustworthy."""
+
+
+def world_bounds(track) -> tuple[float, float, float, float]:
+    """(x_min, y_min, x_max, y_max) of the track's map image in the world (m): a car outside has left the world."""
+    grid = track.map
+    if grid is None:
+        raise ValueError(f"track {track.name!r} has no map to bound its world")
+    rows, cols = grid.shape
+    # Cell "centres" half a cell beyond the first and last rows and columns are the image's corners.
+    corners = grid.pixel_to_world([-0.5, -0.5, rows - 0.5, rows - 0.5], [-0.5, cols - 0.5, -0.5, cols - 0.5])
+    (x_min, y_min), (x_max, y_max) = corners.min(axis=0), corners.max(axis=0)
+    return float(x_min), float(y_min), float(x_max), float(y_max)
+
+
+def in_world(x, y, bounds: tuple[float, float, float, float]):
+    """Whether points (floats or arrays) lie within bounds (world_bounds); NaN is nowhere."""
+    x_min, y_min, x_max, y_max = bounds
+    return (x_min <= x) & (x <= x_max) & (y_min <= y) & (y <= y_max)
+
+
+def outside_error(pose, bounds: tuple[float, float, float, float]) -> ValueError:
+    """The error of a reset pose outside bounds (world_bounds)."""
+    x_min, y_min, x_max, y_max = bounds
+    return ValueError(f"pose {tuple(float(v) for v in pose)!r} lies outside the map: x must be in "
+                      f"[{x_min:g}, {x_max:g}] and y in [{y_min:g}, {y_max:g}]")
 
 
 class Simulator(abc.ABC):

@@ -22,7 +22,7 @@ import numpy as np
 
 from f1tenth_mj import scene
 from f1tenth_mj.line import Projection
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, in_world, outside_error, world_bounds
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import arc_step, lap_completed
 from f1tenth_mj.sim.rays import RayCaster
@@ -97,7 +97,8 @@ class BatchState:
 class BatchedKinematic:
     """n_cars kinematic cars on one track with one set of obstacles, stepped at once with numpy.
 
-    A car that crashes or fails stops where it is until it is reset; the others go on.
+    A car that crashes or fails stops where it is until it is reset; the others go on. A car whose state is not
+    finite, or that is outside the map's bounds (base.world_bounds) without a crash, has failed.
     """
 
     def __init__(self, track, n_cars: int, params: VehicleParams | None = None, config: SimConfig | None = None):
@@ -112,6 +113,7 @@ class BatchedKinematic:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.rays = RayCaster(self.model, self.config)
+        self.bounds = world_bounds(track)
         self._half = (self.params.length / 2, self.params.width / 2)
         self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
@@ -142,6 +144,9 @@ class BatchedKinematic:
         poses = np.broadcast_to(poses, (len(cars), 3))
         if not np.all(np.isfinite(poses)):
             raise ValueError(f"poses must be finite, got {poses.tolist()!r}")
+        outside = ~in_world(poses[:, 0], poses[:, 1], self.bounds)
+        if outside.any():
+            raise outside_error(poses[np.argmax(outside)], self.bounds)
         if obstacles is not None or len(cars) == self.n_cars:
             scene.set_obstacles(self.model, self.data, np.zeros((0, 3)) if obstacles is None else obstacles)
             mujoco.mj_kinematics(self.model, self.data)
@@ -158,9 +163,10 @@ class BatchedKinematic:
             self._lap_times[i] = []
         self._crashed[cars] = self._overlapping(poses)
         self._failed[cars] = False
-        projection = self._project(self._x)
+        safe = self._safe(self._trusted(self._x))
+        projection = self._project(safe)
         self._s[cars] = projection.s[cars]
-        self._state = self._observe(projection)
+        self._state = self._observe(safe, projection)
         return self._state
 
     def step(self, speed_ref, steering_ref, n_steps: int = 1) -> BatchState:
@@ -176,9 +182,13 @@ class BatchedKinematic:
                 self._step_one(float(speed_ref[0]), float(steering_ref[0]), n_steps)
         else:
             self._step_all(speed_ref, steering_ref, n_steps)
-        projection = self._project(self._x)
+        # Out of the world once per call, not per control step: out there is nothing to meet, nor to miss.
+        trusted = self._trusted(self._x)
+        self._failed |= moved & ~self._crashed & ~trusted
+        safe = self._safe(trusted)
+        projection = self._project(safe)
         self._update_laps(np.flatnonzero(moved & ~self._failed), projection.s)
-        self._state = self._observe(projection)
+        self._state = self._observe(safe, projection)
         return self._state
 
     def _step_all(self, speed_ref: np.ndarray, steering_ref: np.ndarray, n_steps: int) -> None:
@@ -233,9 +243,17 @@ class BatchedKinematic:
             return self.grid.march(poses, config.beam_angles, config.max_range, config.march_steps)
         return self.rays.scan_batch(self.data, poses)
 
-    def _project(self, states: np.ndarray):
-        """Projections (arrays) onto the center line of the cars' positions; a failed car's reads as the origin's."""
-        xy = np.where(np.isfinite(states[:, :2]), states[:, :2], 0.0)
+    def _trusted(self, states: np.ndarray) -> np.ndarray:
+        """Whether each car's state (n_cars, 5) is finite and inside the world."""
+        return np.isfinite(states).all(axis=1) & in_world(states[:, 0], states[:, 1], self.bounds)
+
+    def _safe(self, trusted: np.ndarray) -> np.ndarray:
+        """The cars' states with the untrusted ones (not `trusted`) zero: those are scanned and projected from the origin."""
+        return np.where(trusted[:, None], self._x, 0.0)
+
+    def _project(self, safe: np.ndarray):
+        """Projections (arrays) onto the center line of the cars' positions in safe states (_safe)."""
+        xy = safe[:, :2]
         line = self.track.centerline
         if len(xy) == 1:  # the single-point projection is much the faster for one point
             return Projection(*(np.array([value]) for value in line.project(xy[0])))
@@ -253,12 +271,10 @@ class BatchedKinematic:
         self._lap_start[done] = self._time[done]
         self._laps[done] += 1
 
-    def _observe(self, projection) -> BatchState:
-        """The BatchState of the current states and their projections, with a scan of every car."""
+    def _observe(self, safe: np.ndarray, projection) -> BatchState:
+        """The BatchState of the current states (safe: _safe of them) and their projections, with a scan of every car."""
         x = self._x
-        finite = np.isfinite(x).all(axis=1)
         # A failed car's state is not trustworthy; it is reported as it is, but scanned and projected from zeros.
-        safe = np.where(finite[:, None], x, 0.0)
         u, delta = safe[:, 3], safe[:, 4]
         wheelbase = self.params.wheelbase
         beta = np.arctan(self.params.lr / wheelbase * np.tan(delta))

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from f1tenth_mj import scene as scene_lib
 from f1tenth_mj.sim import car_model
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, in_world, outside_error, world_bounds
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import LapCounter
 from f1tenth_mj.sim.rays import WALL_GROUP, Boxes, RayCaster
@@ -67,6 +67,7 @@ class NearbyWalls:
         self._origin = tuple(float(v) for v in self.index.origin)
         self._cell_size = float(self.index.cell_size)
         self._shape = tuple(int(v) for v in self.index.shape)
+        self._last = tuple(float(n - 1) for n in self._shape)
         # The scene's wall geoms in the order of the grid's rows (matched by centre), then an idle proxy's
         # place for the grid's padding: small and buried.
         walls = np.flatnonzero(scene.geom_group == WALL_GROUP)
@@ -98,9 +99,10 @@ class NearbyWalls:
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float, force: bool = False) -> None:
         """Give the proxies the boxes listed for the cell of (x, y), if it is another cell than last time (or force)."""
-        # index.cells, in plain floats: numpy costs more than the whole update for one point.
-        ix = min(max(math.floor((x - self._origin[0]) / self._cell_size), 0), self._shape[0] - 1)
-        iy = min(max(math.floor((y - self._origin[1]) / self._cell_size), 0), self._shape[1] - 1)
+        # index.cells, in plain floats: numpy costs more than the whole update for one point. Clamped before
+        # the floor, with 0.0 first, so that NaN reads as cell 0 and an infinity as an edge cell (the step fails).
+        ix = math.floor(min(max(0.0, (x - self._origin[0]) / self._cell_size), self._last[0]))
+        iy = math.floor(min(max(0.0, (y - self._origin[1]) / self._cell_size), self._last[1]))
         cell = ix * self._shape[1] + iy
         if cell == self._cell and not force:
             return
@@ -129,12 +131,15 @@ class MujocoCar:
     The car is steered and driven as in the paper: the bicycle angle follows steering_gain (ref - angle) at
     most max_steering_rate, the speed setpoint follows speed_gain (ref - setpoint) within the acceleration
     limits; stiff servos then turn the front wheels to the Ackermann angles and the axles to the setpoint.
+    bounds (base.world_bounds) is the world: a car outside it that has not crashed has failed (None: no limit).
     """
 
     def __init__(self, scene: mujoco.MjSpec, params: VehicleParams | None = None, config: SimConfig | None = None,
-                 pose=(0.0, 0.0, 0.0), walls: NearbyWalls | None = None):
+                 pose=(0.0, 0.0, 0.0), walls: NearbyWalls | None = None,
+                 bounds: tuple[float, float, float, float] | None = None):
         self.params = params or VehicleParams()
         self.config = config or SimConfig()
+        self.bounds = bounds
         self._substeps = max(round(self.config.control_dt / self.config.physics_dt),
                              math.ceil(self.config.control_dt * self.params.max_speed / MAX_STEP_TRAVEL - 1e-9))
         scene.option.timestep = self.config.control_dt / self._substeps
@@ -199,6 +204,8 @@ class MujocoCar:
         x, y, yaw = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, yaw)):
             raise ValueError(f"pose must be finite, got {pose!r}")
+        if self.bounds is not None and not in_world(x, y, self.bounds):
+            raise outside_error(pose, self.bounds)
         d = self.data
         mujoco.mj_resetData(self.model, d)
         d.qpos[:] = self._rest
@@ -214,7 +221,7 @@ class MujocoCar:
         """Recompute the derived quantities (positions, contacts) of the current state, and check it."""
         mujoco.mj_forward(self.model, self.data)
         self.crashed = self.crash_test()
-        self.failed = self._diverged()
+        self.failed = self._failed()
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> int:
         """Run n_steps control steps; stop after one that crashes or fails. Returns the steps run."""
@@ -223,7 +230,8 @@ class MujocoCar:
         if self.crashed or self.failed:
             return 0
         speed_ref, steering_ref = float(speed_ref), float(steering_ref)
-        if not (math.isfinite(speed_ref) and math.isfinite(steering_ref)):
+        # A state changed since the last check (as an interrupted or edited one) is checked before it is stepped.
+        if not (math.isfinite(speed_ref) and math.isfinite(steering_ref)) or self._failed():
             self.failed = True
             return 0
         p, dt = self.params, self.config.control_dt
@@ -266,7 +274,7 @@ class MujocoCar:
                 self.crashed = True
                 break
         self._speed, self._steering = setpoint, steering
-        self.failed = self._diverged()
+        self.failed = self._failed()
         return i + 1
 
     def _share_drive(self, accel: float) -> None:
@@ -293,11 +301,14 @@ class MujocoCar:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
         return bool(self._contact[0] > 0)
 
-    def _diverged(self) -> bool:
-        """Whether MuJoCo warned (it resets a diverging state silently) or the state is not finite."""
+    def _failed(self) -> bool:
+        """Whether MuJoCo warned (it resets a diverging state silently), the state is not finite, or the car is
+        out of bounds without a crash (a crash off the grid is the "point" crash test's)."""
         d = self.data
         # A NaN or an infinity anywhere makes the sum one (so do finite values near overflow, as unstable).
-        return bool(d.warning.number.any()) or not math.isfinite(d.qpos.sum() + d.qvel.sum())
+        if d.warning.number.any() or not math.isfinite(d.qpos.sum() + d.qvel.sum()):
+            return True
+        return self.bounds is not None and not self.crashed and not in_world(*self._position.tolist(), self.bounds)
 
     @property
     def pose(self) -> np.ndarray:
@@ -351,7 +362,8 @@ class MujocoSim(Simulator):
         for geom in spec.worldbody.geoms:
             if geom.group == WALL_GROUP:
                 spec.delete(geom)
-        self.car = MujocoCar(spec, self.params, self.config, pose=track.start_pose, walls=nearby)
+        self.car = MujocoCar(spec, self.params, self.config, pose=track.start_pose, walls=nearby,
+                             bounds=world_bounds(track))
         self.laps = LapCounter(track.centerline)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
         if self.config.collision == "point":
@@ -386,19 +398,21 @@ class MujocoSim(Simulator):
         mujoco.mj_kinematics(self.scene_model, self.scene_data)
         self.car.forward()
         pose = self.car.pose
-        projection = self._project(pose)
+        trusted = self._trusted(pose)
+        projection = self._project(trusted)
         self.laps.reset(projection.s, time=0.0)
-        self._state = self._observe(pose, projection)
+        self._state = self._observe(pose, trusted, projection)
         return self._state
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
         """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
         stepped = self.car.step(speed_ref, steering_ref, n_steps)
         pose = self.car.pose
-        projection = self._project(pose)
+        trusted = self._trusted(pose)
+        projection = self._project(trusted)
         if stepped and not self.car.failed:
             self.laps.update(projection.s, self.data.time)
-        self._state = self._observe(pose, projection)
+        self._state = self._observe(pose, trusted, projection)
         return self._state
 
     @property
@@ -409,6 +423,14 @@ class MujocoSim(Simulator):
     def _project(self, pose):
         return self.track.centerline.project(pose[:2])
 
+    def _trusted(self, pose: np.ndarray) -> np.ndarray:
+        """pose, or the origin's for a failed car's pose that is not finite or lies outside the world (as
+        KinematicSim's): what it projects and scans from."""
+        x, y, yaw = pose.tolist()
+        if in_world(x, y, self.car.bounds) and math.isfinite(yaw):
+            return pose
+        return np.zeros(3)
+
     def _scan(self, pose) -> np.ndarray:
         """Ranges (num_beams,) from pose: ray casts, or the grid's ray march ("march")."""
         config = self.config
@@ -416,8 +438,8 @@ class MujocoSim(Simulator):
             return self.grid.march(pose, config.beam_angles, config.max_range, config.march_steps)[0]
         return self.rays.scan(self.scene_data, pose)
 
-    def _observe(self, pose: np.ndarray, projection) -> SimState:
-        """The SimState of the current MuJoCo state, whose car pose and its projection are given."""
+    def _observe(self, pose: np.ndarray, trusted: np.ndarray, projection) -> SimState:
+        """The SimState of the current MuJoCo state, given the car's pose, its trusted pose and that one's projection."""
         car = self.car
         speed, lateral, yaw_rate = car.velocity
         slip = math.atan2(lateral, speed) if math.hypot(speed, lateral) > _MIN_SLIP_SPEED else 0.0
@@ -429,10 +451,10 @@ class MujocoSim(Simulator):
             yaw_rate=yaw_rate,
             steering=car.steering,
             slip_angle=slip,
-            ranges=self._scan(pose),
+            ranges=self._scan(trusted),
             s=float(projection.s),
             lateral_offset=float(projection.offset),
-            heading_error=float((pose[2] - projection.heading + np.pi) % (2 * np.pi) - np.pi),
+            heading_error=float((trusted[2] - projection.heading + np.pi) % (2 * np.pi) - np.pi),
             progress=float(self.laps.progress),
             laps=int(self.laps.laps),
             lap_times=tuple(self.laps.lap_times),
