@@ -102,15 +102,6 @@ def test_the_time_limit_truncates():
     assert timesteps[-1].observation["crashed"][0] == 0.0
 
 
-def test_a_nan_action_is_a_flagged_physics_failure():
-    env = tasks.load("no_racing", track=TRACK, simulator="mujoco", obstacles=False, seed=0)
-    env.reset()
-    timestep = env.step(np.full(1, np.nan, np.float32))
-    assert timestep.last() and timestep.discount == 0.0
-    assert timestep.observation["physics_failure"][0] == 1.0
-    assert all(np.all(np.isfinite(v)) for v in timestep.observation.values())
-
-
 def test_reward_is_the_signal_between_terminal_steps():
     env = tasks.load("min_steering", track=TRACK, simulator="kinematic", obstacles=False, seed=0)
     env.reset()

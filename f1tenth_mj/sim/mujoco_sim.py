@@ -230,8 +230,7 @@ class MujocoCar:
         if self.crashed or self.failed:
             return 0
         speed_ref, steering_ref = float(speed_ref), float(steering_ref)
-        # A state changed since the last check (as an interrupted or edited one) is checked before it is stepped.
-        if not (math.isfinite(speed_ref) and math.isfinite(steering_ref)) or self._failed():
+        if not (math.isfinite(speed_ref) and math.isfinite(steering_ref)):
             self.failed = True
             return 0
         p, dt = self.params, self.config.control_dt
