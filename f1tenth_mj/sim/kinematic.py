@@ -215,7 +215,7 @@ class BatchedKinematic:
         for _ in range(n_steps):
             state = kinematic_step(*state, speed_ref, steering_ref, self.params, dt, xp=_Scalars)
             time += dt
-            if not all(math.isfinite(v) for v in state):
+            if not math.isfinite(sum(state)):  # a NaN or an infinity anywhere (or values near overflow)
                 self._failed[0] = True
                 break
             x, y, yaw = state[:3]
@@ -245,6 +245,9 @@ class BatchedKinematic:
 
     def _trusted(self, states: np.ndarray) -> np.ndarray:
         """Whether each car's state (n_cars, 5) is finite and inside the world."""
+        if len(states) == 1:  # plain floats: numpy's overhead is most of the cost for one car
+            x = states[0].tolist()
+            return np.array([math.isfinite(sum(x)) and in_world(x[0], x[1], self.bounds)])
         return np.isfinite(states).all(axis=1) & in_world(states[:, 0], states[:, 1], self.bounds)
 
     def _safe(self, trusted: np.ndarray) -> np.ndarray:
