@@ -110,8 +110,8 @@ class SimState:
     crashed: bool
     """The car touched a wall or an obstacle."""
     physics_failure: bool
-    """The physics diverged (NaN, a MuJoCo warning, a non-finite reference, or the car out of the world's bounds);
-    the state is not trustworthy."""
+    """The state is not trustworthy: the physics diverged (NaN, a MuJoCo warning), a reference was not finite, or
+    the car is outside the map's bounds (world_bounds) without a crash."""
 
 
 def world_bounds(track) -> tuple[float, float, float, float]:

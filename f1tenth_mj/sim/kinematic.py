@@ -182,7 +182,7 @@ class BatchedKinematic:
                 self._step_one(float(speed_ref[0]), float(steering_ref[0]), n_steps)
         else:
             self._step_all(speed_ref, steering_ref, n_steps)
-        # Out of the world once per call, not per control step: out there is nothing to meet, nor to miss.
+        # Checked once per call, not per control step: a car that leaves the world meets nothing out there.
         trusted = self._trusted(self._x)
         self._failed |= moved & ~self._crashed & ~trusted
         safe = self._safe(trusted)

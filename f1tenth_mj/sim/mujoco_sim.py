@@ -221,7 +221,7 @@ class MujocoCar:
         """Recompute the derived quantities (positions, contacts) of the current state, and check it."""
         mujoco.mj_forward(self.model, self.data)
         self.crashed = self.crash_test()
-        self.failed = self._failed()
+        self.failed = self._state_failed()
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> int:
         """Run n_steps control steps; stop after one that crashes or fails. Returns the steps run."""
@@ -273,7 +273,7 @@ class MujocoCar:
                 self.crashed = True
                 break
         self._speed, self._steering = setpoint, steering
-        self.failed = self._failed()
+        self.failed = self._state_failed()
         return i + 1
 
     def _share_drive(self, accel: float) -> None:
@@ -300,7 +300,7 @@ class MujocoCar:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
         return bool(self._contact[0] > 0)
 
-    def _failed(self) -> bool:
+    def _state_failed(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently), the state is not finite, or the car is
         out of bounds without a crash (a crash off the grid is the "point" crash test's)."""
         d = self.data
