@@ -251,7 +251,7 @@ class BatchedKinematic:
         return np.isfinite(states).all(axis=1) & in_world(states[:, 0], states[:, 1], self.bounds)
 
     def _safe(self, trusted: np.ndarray) -> np.ndarray:
-        """The cars' states with the untrusted ones (not `trusted`) zero: those are scanned and projected from the origin."""
+        """The cars' states, the untrusted ones (not `trusted`) zero: those are scanned and projected from the origin."""
         return np.where(trusted[:, None], self._x, 0.0)
 
     def _project(self, safe: np.ndarray):
@@ -275,7 +275,7 @@ class BatchedKinematic:
         self._laps[done] += 1
 
     def _observe(self, safe: np.ndarray, projection) -> BatchState:
-        """The BatchState of the current states (safe: _safe of them) and their projections, with a scan of every car."""
+        """The BatchState of the current states (safe: their _safe) and projections, with a scan of every car."""
         x = self._x
         # A failed car's state is not trustworthy; it is reported as it is, but scanned and projected from zeros.
         u, delta = safe[:, 3], safe[:, 4]

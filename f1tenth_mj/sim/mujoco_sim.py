@@ -438,7 +438,7 @@ class MujocoSim(Simulator):
         return self.rays.scan(self.scene_data, pose)
 
     def _observe(self, pose: np.ndarray, trusted: np.ndarray, projection) -> SimState:
-        """The SimState of the current MuJoCo state, given the car's pose, its trusted pose and that one's projection."""
+        """The SimState of the current MuJoCo state, given the car's pose, its trusted pose and its projection."""
         car = self.car
         speed, lateral, yaw_rate = car.velocity
         slip = math.atan2(lateral, speed) if math.hypot(speed, lateral) > _MIN_SLIP_SPEED else 0.0
