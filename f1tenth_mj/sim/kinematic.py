@@ -251,7 +251,7 @@ class BatchedKinematic:
         return np.isfinite(states).all(axis=1) & in_world(states[:, 0], states[:, 1], self.bounds)
 
     def _safe(self, trusted: np.ndarray) -> np.ndarray:
-        """The cars' states, the untrusted ones (not `trusted`) zero: those are scanned and projected from the origin."""
+        """The cars' states, the untrusted ones (not `trusted`) zero: scanned and projected from the origin."""
         return np.where(trusted[:, None], self._x, 0.0)
 
     def _project(self, safe: np.ndarray):
