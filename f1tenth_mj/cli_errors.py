@@ -19,6 +19,8 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from f1tenth_mj.assets import MAPS_ENV
+
 INTERRUPTED = 130
 """Exit status after Ctrl-C (128 + SIGINT), as a shell reports it."""
 
@@ -49,6 +51,20 @@ def positive_float(text: str) -> float:
     if value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return value
+
+
+def existing_folder(text: str) -> Path:
+    """argparse type: a folder that exists."""
+    if not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"no such folder: {text!r}")
+    return Path(text)
+
+
+def add_maps_dir_flag(parser: argparse.ArgumentParser) -> None:
+    """Adds --maps-dir: the folder in which --track NAME finds the user's map NAME/NAME_map.yaml or NAME/NAME.yaml."""
+    parser.add_argument("--maps-dir", type=existing_folder, default=None,
+                        help=f"folder of your maps: --track NAME is DIR/NAME/NAME_map.yaml or DIR/NAME/NAME.yaml "
+                             f"(also searched: the folders in ${MAPS_ENV})")
 
 
 def one_line(error: BaseException) -> str:

@@ -1,6 +1,8 @@
 """Evaluates agents on the paper's benchmarks and writes episodes, summaries, a comparison table and figures.
 
-    python scripts/evaluate.py pure_pursuit follow_the_gap runs/cth --track porto --obstacles --out results/b2
+    python scripts/evaluate.py pure_pursuit follow_the_gap --track ../shared/maps/porto/porto.yaml --out results/b1
+    python scripts/evaluate.py pure_pursuit --maps-dir ../shared/maps --track Spielberg --obstacles --out results/b2
+    python scripts/evaluate.py runs/cth --obstacles --out results/b2_cth   # a training run brings its own track
 
 Benchmark 1 is the default (no obstacles, lap time); Benchmark 2 is --obstacles. The summary JSON is printed last.
 """
@@ -22,6 +24,7 @@ from pathlib import Path  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from f1tenth_mj import cli_errors, files  # noqa: E402
+from f1tenth_mj.assets import track_argument  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.envs import load_course  # noqa: E402
 from f1tenth_mj.evaluation import benchmark, plots, tables  # noqa: E402
@@ -55,6 +58,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         for name, fallback in (("track", None), ("simulator", "mujoco")):
             if getattr(args, name) is None:
                 setattr(args, name, _from_runs(args.specs, name, fallback))
+        args.track = track_argument(args.track, args.maps_dir)
         load_course(str(args.track))
         for spec in args.specs:
             spec.check()

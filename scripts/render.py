@@ -1,6 +1,6 @@
 """Renders one episode of an agent offscreen to an H.264 MP4 (chase and/or top-down camera).
 
-    python scripts/render.py pure_pursuit --track porto --simulator kinematic --camera both --rays --out lap.mp4
+    python scripts/render.py pure_pursuit --track oval_small --simulator kinematic --camera both --rays --out lap.mp4
 """
 
 from __future__ import annotations

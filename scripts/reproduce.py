@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: vid
 
 import tasks as suite  # noqa: E402
 from f1tenth_mj import cli_errors  # noqa: E402
+from f1tenth_mj.assets import track_argument  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.engines import ENGINES  # noqa: E402
 from f1tenth_mj.envs import load_course  # noqa: E402
@@ -31,7 +32,9 @@ from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line; unset options keep the protocol's (or --quick's) defaults."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--track", help="built-in track name or map YAML (default: oval_small with --quick)")
+    parser.add_argument("--track", help="built-in track name, map name (see --maps-dir) or map YAML "
+                                        "(default: oval_small with --quick)")
+    cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--quick", action="store_true", help="small version: one seed, few steps and laps")
     parser.add_argument("--out", type=Path, required=True, help="results folder")
     parser.add_argument("--tasks", nargs="+", choices=suite.ALL_TASKS, metavar="TASK",
@@ -55,6 +58,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.address is not None and args.engine != "ray":
         parser.error(f"--address {args.address} needs --engine ray")
     with cli_errors.usage(parser):  # everything checked before hours of work and before any file is written
+        if args.track is not None:
+            args.track = track_argument(args.track, args.maps_dir)
         args.protocol = protocol_from_flags(args)
         load_course(args.protocol.track)
         if args.readme:

@@ -18,6 +18,7 @@ import re
 from pathlib import Path
 
 from f1tenth_mj import cli_errors
+from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation.agents import AgentSpec
@@ -28,7 +29,9 @@ from f1tenth_mj.vehicle import VehicleParams
 def parse_args(argv=None) -> argparse.Namespace:
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--track", required=True, help="built-in track name or map YAML path for the closed loop")
+    parser.add_argument("--track", required=True,
+                        help="built-in track name, map name (see --maps-dir) or map YAML path for the closed loop")
+    cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--agents", nargs="*", default=[], metavar="RUN_DIR", help="training run directories")
     parser.add_argument("--laps", type=cli_errors.positive_int, default=10,
                         help="episodes per agent and simulator, the same seeds in both")
@@ -46,7 +49,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     args = parser.parse_args(argv)
     with cli_errors.usage(parser):  # everything checked before minutes of work and before any file is written
-        load_course(str(args.track))
+        args.track = track_argument(args.track, args.maps_dir)
+        load_course(args.track)
         for agent in args.agents:
             AgentSpec.parse(agent).check()
             transfer.trained_in(agent)

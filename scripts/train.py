@@ -17,6 +17,7 @@ from pathlib import Path
 
 import tasks as suite
 from f1tenth_mj import cli_errors, files
+from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
@@ -37,6 +38,7 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, list[tuple[TrainConfig, P
     parser.add_argument("--seeds", nargs="+", type=cli_errors.nonnegative_int, metavar="SEED",
                         help="Train several seeds together (instead of --seed).")
     add_config_flags(parser)
+    cli_errors.add_maps_dir_flag(parser)
     args = parser.parse_args(argv)
     if args.out is None and args.resume is None:
         parser.error("give --out RUN_DIR (a new run) or --resume RUN_DIR")
@@ -44,6 +46,8 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, list[tuple[TrainConfig, P
         parser.error(f"--out {args.out} and --resume {args.resume} name different run folders")
     with cli_errors.usage(parser):
         base = apply_flags(TrainConfig(), args)  # the flags alone first, so that a bad one is named as the flag
+        base = dataclasses.replace(base, env=dataclasses.replace(
+            base.env, track=track_argument(base.env.track, args.maps_dir)))  # a map name is recorded as its YAML
         pairs = resumed_members(args.resume, args) if args.resume else members(args.out, base, args.tasks, args.seeds)
         for config, _ in pairs:
             check_env(config)

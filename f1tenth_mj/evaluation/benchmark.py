@@ -19,6 +19,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from f1tenth_mj import cli_errors
+from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import Course, load_course
 from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
 from f1tenth_mj.sim import SIMULATORS, make_simulator
@@ -164,7 +165,8 @@ class Setup:
 
 def add_setup_flags(parser) -> None:
     """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed, --time-limit."""
-    parser.add_argument("--track", required=True, help="built-in track name or map YAML path")
+    parser.add_argument("--track", required=True, help="built-in track name, map name (see --maps-dir) or map YAML path")
+    cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
     parser.add_argument("--obstacles", action="store_true", help="random obstacles per lap (Benchmark 2)")
     parser.add_argument("--seed", type=cli_errors.nonnegative_int, default=0, help="seed of the episodes' obstacles")
@@ -173,8 +175,8 @@ def add_setup_flags(parser) -> None:
 
 
 def setup_from_flags(agent: str, args) -> Setup:
-    """The Setup of an agent from the flags of add_setup_flags."""
-    return Setup(agent, str(args.track), args.simulator, args.obstacles, args.seed, args.time_limit)
+    """The Setup of an agent from the flags of add_setup_flags (a map name becomes its YAML path)."""
+    return Setup(agent, track_argument(args.track, args.maps_dir), args.simulator, args.obstacles, args.seed, args.time_limit)
 
 
 class Evaluator:
