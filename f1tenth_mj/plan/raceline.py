@@ -9,7 +9,7 @@ import numpy as np
 
 from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.numeric_csv import read_number_table
-from f1tenth_mj.plan.mincurv import QP_SPACING, min_curvature_line
+from f1tenth_mj.plan.mincurv import QP_SPACING, lap_time_line, min_curvature_line
 from f1tenth_mj.plan.speed import SpeedLimits, lap_time, speed_profile
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -19,6 +19,8 @@ SPACING = 0.1
 """Vertex spacing (m) of planned lines."""
 SAFETY_MARGIN = 0.1
 """Clearance (m) kept on each side of the car body by default."""
+OBJECTIVES = ("min_curvature", "lap_time")
+"""What plan_raceline minimises: the squared curvature, or the TOPPRA lap time over length/curvature blends."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -92,17 +94,24 @@ def timed(line: ClosedLine, limits: SpeedLimits) -> Raceline:
 
 def plan_raceline(track, params: VehicleParams | None = None, vehicle_width: float | None = None,
                   spacing: float = SPACING, limits: SpeedLimits | None = None,
-                  qp_spacing: float = QP_SPACING) -> Raceline:
-    """The minimum-curvature racing line of the track with its speed profile.
+                  qp_spacing: float = QP_SPACING, objective: str = "min_curvature") -> Raceline:
+    """The racing line of the track with its speed profile: the minimum-curvature line, or with
+    objective="lap_time" the fastest of it and its blends with the shortest line (mincurv.lap_time_line).
 
     `vehicle_width` (default the car's width plus SAFETY_MARGIN each side) is kept inside the track;
     `limits` default to the car's (SpeedLimits.from_params).
     """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"unknown racing-line objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
     params = params or VehicleParams()
+    limits = limits or SpeedLimits.from_params(params)
     if vehicle_width is None:
         vehicle_width = params.width + 2 * SAFETY_MARGIN
-    line = min_curvature_line(track, vehicle_width, spacing=spacing, qp_spacing=qp_spacing)
-    return timed(line, limits or SpeedLimits.from_params(params))
+    if objective == "lap_time":
+        line = lap_time_line(track, vehicle_width, limits, spacing=spacing, qp_spacing=qp_spacing)
+    else:
+        line = min_curvature_line(track, vehicle_width, spacing=spacing, qp_spacing=qp_spacing)
+    return timed(line, limits)
 
 
 def centerline_plan(track, params: VehicleParams | None = None, spacing: float = SPACING,
