@@ -8,11 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from f1tenth_mj import scene
+from f1tenth_mj import cli_errors, scene
+from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.grid_cleaning import CleaningLimits
 from f1tenth_mj.plan.mincurv import clearance
-from f1tenth_mj.plan.raceline import SAFETY_MARGIN, centerline_plan, plan_raceline
+from f1tenth_mj.plan.raceline import OBJECTIVES, SAFETY_MARGIN, centerline_plan, database_line, plan_raceline, timed
 from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.plots import plot_track
 from f1tenth_mj.track import load_track
@@ -30,7 +31,8 @@ def parse_point(text: str) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("map", metavar="MAP_OR_NAME", help="map YAML path or built-in track name")
+    parser.add_argument("map", metavar="MAP_OR_NAME", help="map YAML path, map name (see --maps-dir) or built-in track name")
+    cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--out", type=Path, required=True, help="folder to write the outputs into")
     parser.add_argument("--centerline", type=Path, help="center-line CSV (race-track database format) to use instead of extracting")
     parser.add_argument("--direction", choices=("ccw", "cw"),
@@ -49,19 +51,25 @@ def main() -> None:
                         help="friction circle radius of the profiles (m/s^2)")
     parser.add_argument("--vehicle-width", type=float, default=params.width + 2 * SAFETY_MARGIN,
                         help="width (m), safety margins included, that the racing line keeps inside the track")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="min_curvature",
+                        help="racing line: least squared curvature, or least TOPPRA lap time over blends of it "
+                             "with the shortest line")
     args = parser.parse_args()
 
     try:
         cleaning = None if args.no_clean else CleaningLimits(max_gap=args.max_gap)
-        track = load_track(args.map, direction=args.direction, start=args.start, centerline_csv=args.centerline,
+        map_yaml = resolve_map(args.map, args.maps_dir)
+        track = load_track(map_yaml, direction=args.direction, start=args.start, centerline_csv=args.centerline,
                            cleaning=cleaning)
         spec = scene.track_spec(track)
         spec.compile()  # fail here, not in whoever loads track.xml
         limits = SpeedLimits.from_params(params, v_max=args.v_max, a_max=args.a_max)
         started = time.perf_counter()
-        raceline = plan_raceline(track, params, vehicle_width=args.vehicle_width, limits=limits)
+        raceline = plan_raceline(track, params, vehicle_width=args.vehicle_width, limits=limits,
+                                 objective=args.objective)
         plan_seconds = time.perf_counter() - started
         center = centerline_plan(track, params, limits=limits)
+        database = database_line(map_yaml, track.name)
     except ValueError as error:
         sys.exit(f"build_track: {error}")
 
@@ -97,6 +105,9 @@ def main() -> None:
         "raceline_length_m": round(raceline.line.length, 3),
         "raceline_laptime_s": round(raceline.lap_time, 3),
         "centerline_laptime_s": round(center.lap_time, 3),
+        "objective": args.objective,
+        # The race-track database's own line beside the map, timed with the same profile.
+        "database_raceline_laptime_s": None if database is None else round(timed(database, limits).lap_time, 3),
         "max_abs_curvature": round(float(np.abs(raceline.line.curvature).max()), 4),
         "min_clearance_m": round(float(clearance(track, raceline.line.xy).min()), 3),
         "plan_seconds": round(plan_seconds, 3),

@@ -58,8 +58,18 @@ def test_writes_the_racing_line_and_its_summary(tmp_path):
     assert 0 < summary["raceline_laptime_s"] < summary["centerline_laptime_s"]
     assert summary["max_abs_curvature"] == pytest.approx(np.abs(rows[:, 4]).max(), abs=1e-3)
     assert 0 < summary["plan_seconds"] < 60
+    assert summary["objective"] == "min_curvature" and summary["database_raceline_laptime_s"] is None
     with Image.open(tmp_path / "raceline.png") as image:
         assert min(image.size) > 300
+
+
+def test_a_database_map_by_name_with_the_lap_time_line_beats_the_databases_line(shared_maps, tmp_path):
+    result = _run("Spielberg", "--maps-dir", str(shared_maps), "--objective", "lap_time", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary["track"] == "Spielberg" and summary["objective"] == "lap_time"
+    assert summary["raceline_laptime_s"] < summary["database_raceline_laptime_s"]
+    assert summary["min_clearance_m"] >= 0.255
 
 
 @pytest.mark.parametrize("args, message", [
@@ -71,6 +81,8 @@ def test_writes_the_racing_line_and_its_summary(tmp_path):
     (["oval_small", "--start", "1;2"], "expected X,Y"),
     (["oval_small", "--direction", "up"], "invalid choice"),
     (["oval_small", "--max-gap", "-1"], "max_gap must be a non-negative number"),
+    (["oval_small", "--objective", "fastest"], "invalid choice"),
+    (["oval_small", "--maps-dir", "no/such/folder"], "no such folder"),
 ])
 def test_bad_input_gives_a_clear_error(build_track, monkeypatch, capsys, tmp_path, args, message):
     monkeypatch.setattr(sys, "argv", ["build_track.py", *args, "--out", str(tmp_path / "out")])

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from conftest import REAL_MAPS, SHARED_MAPS
-from f1tenth_mj.plan.mincurv import clearance, min_curvature_line, curvature_integral
-from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline, timed
+from f1tenth_mj.plan.mincurv import clearance, curvature_integral, lap_time_line, min_curvature_line
+from f1tenth_mj.plan.raceline import SAFETY_MARGIN, Raceline, centerline_plan, database_line, plan_raceline, timed
 from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.track import Track, load_track, read_centerline_csv
 from f1tenth_mj.vehicle import VehicleParams
@@ -96,3 +96,33 @@ def test_default_width_is_the_car_with_margins():
     raceline = plan_raceline(track, VehicleParams(width=0.3))
     # The body's half width plus a 0.1 m margin each side stays inside.
     assert clearance(track, raceline.line.xy).min() >= 0.25
+
+
+def test_a_slow_car_takes_the_shorter_line_round_the_ring():
+    # At 2 m/s every line round the ring is within the grip: the lap is its length over the speed limit, so the
+    # lap-time objective leaves the outermost (least curved) circle for the inner one.
+    track, limits = _ring(), SpeedLimits(v_max=2.0, a_max=9.81)
+    outer = plan_raceline(track, vehicle_width=0.5, limits=limits)
+    inner = plan_raceline(track, vehicle_width=0.5, limits=limits, objective="lap_time")
+    assert np.linalg.norm(inner.line.xy, axis=1).mean() < 4.5 < np.linalg.norm(outer.line.xy, axis=1).mean()
+    assert inner.lap_time < 0.8 * outer.lap_time
+    assert clearance(track, inner.line.xy).min() >= 0.25
+
+
+@pytest.mark.parametrize("name", ["Spielberg", "Catalunya"])
+def test_the_lap_time_line_beats_the_databases_own(shared_maps, name):
+    # Timed with the same TOPPRA profile and the car's limits; ours keeps the car's margins, the database's
+    # line (planned for another car) need not.
+    track, params = _database_track(name), VehicleParams()
+    ours = plan_raceline(track, params, objective="lap_time")
+    curvature = plan_raceline(track, params)
+    database = timed(database_line(SHARED_MAPS / name / f"{name}_map.yaml", name), SpeedLimits.from_params(params))
+    assert ours.lap_time < database.lap_time < curvature.lap_time
+    assert clearance(track, ours.line.xy).min() >= params.width / 2 + SAFETY_MARGIN
+
+
+def test_an_unknown_objective_is_refused():
+    with pytest.raises(ValueError, match="unknown racing-line objective 'fastest'.*lap_time"):
+        plan_raceline(_ring(), objective="fastest")
+    with pytest.raises(ValueError, match="length weights"):
+        lap_time_line(_ring(), 0.5, TUM_LIMITS, length_weights=(0.0,))

@@ -92,6 +92,18 @@ def timed(line: ClosedLine, limits: SpeedLimits) -> Raceline:
     return Raceline(line, v, ax)
 
 
+def database_line(map_yaml, name: str) -> ClosedLine | None:
+    """The path of the race-track database's racing line `<name>_raceline.csv` beside a map, resampled at
+    SPACING, if one in TUM's format is there (to time it as ours is timed)."""
+    path = Path(map_yaml).parent / f"{name}_raceline.csv"
+    if not path.is_file():
+        return None
+    try:
+        return ClosedLine(Raceline.read_csv(path).line.xy, spacing=SPACING)
+    except ValueError:  # another group's format: nothing to compare with
+        return None
+
+
 def plan_raceline(track, params: VehicleParams | None = None, vehicle_width: float | None = None,
                   spacing: float = SPACING, limits: SpeedLimits | None = None,
                   qp_spacing: float = QP_SPACING, objective: str = "min_curvature") -> Raceline:
