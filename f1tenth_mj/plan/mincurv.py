@@ -53,7 +53,7 @@ _DAMPING = 1e-3
 # Levenberg-Marquardt weight on the squared step (1/m^2 per m^2 of step).
 _QP_EPS = 1e-5
 # OSQP's absolute and relative tolerances.
-_TIMING_SPACING = 0.25
+_TIMING_SPACING = 0.5
 # Vertex spacing (m) at which lap_time_line times its candidate lines.
 _TRUNCATION = 1e-7
 # Entries of the circulant spline maps below this fraction of the largest are dropped (they decay
