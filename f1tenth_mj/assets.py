@@ -40,8 +40,8 @@ def resolve_map(map_or_name, maps_dir=None) -> Path:
         candidate = TRACKS_DIR / name / "map.yaml"
         if candidate.is_file():
             return candidate
-    searched = f"; maps folders searched: {', '.join(f'{d}' + ('' if d.is_dir() else ' (no such folder)') for d in dirs)}" if dirs else (
-        f"; name your own maps with --maps-dir DIR or ${MAPS_ENV}")
+    folders = ", ".join(f"{d}" + ("" if d.is_dir() else " (no such folder)") for d in dirs)
+    searched = f"; maps folders searched: {folders}" if dirs else f"; name your own maps with --maps-dir DIR or ${MAPS_ENV}"
     raise ValueError(
         f"unknown track {name!r}: not a map YAML path, and not a built-in track "
         f"(built-in: {', '.join(builtin_tracks()) or 'none'}){searched}"

@@ -1,4 +1,4 @@
-"""Track names: built-in tracks, users' maps found by name in --maps-dir or $F1TENTH_MJ_MAPS, and the help's examples."""
+"""Track names: built-in tracks, users' maps by name (--maps-dir, $F1TENTH_MJ_MAPS), and the help's examples."""
 
 import ast
 import re
@@ -64,12 +64,12 @@ def test_scripts_take_a_map_by_name(maps, tmp_path_factory, capsys):
     evaluate = runpy.run_path(str(REPO / "scripts" / "evaluate.py"))
     sim2real = runpy.run_path(str(REPO / "scripts" / "sim2real.py"))
     out = tmp_path_factory.mktemp("out")
-    args = evaluate["parse_args"](["pure_pursuit", "--maps-dir", str(maps), "--track", "myoval", "--out", str(out / "e")])
+    args = evaluate["parse_args"](["pure_pursuit", "--maps-dir", str(maps), "--track", "myoval", "--out", f"{out}/e"])
     assert args.track == str(maps / "myoval" / "myoval_map.yaml")
     args = sim2real["parse_args"](["--track", "other", "--maps-dir", str(maps), "--out", str(out / "s")])
     assert args.track == str(maps / "other" / "other.yaml")
     with pytest.raises(SystemExit) as exit_:
-        evaluate["parse_args"](["pure_pursuit", "--maps-dir", str(maps / "gone"), "--track", "x", "--out", str(out / "e")])
+        evaluate["parse_args"](["pure_pursuit", "--maps-dir", f"{maps}/gone", "--track", "x", "--out", f"{out}/e"])
     assert exit_.value.code == 2
     assert "--maps-dir: no such folder" in capsys.readouterr().err
     assert not (out / "e").exists()

@@ -206,8 +206,8 @@ def lap_time_line(track, vehicle_width: float, limits: SpeedLimits, spacing: flo
                   length_weights=LENGTH_WEIGHTS) -> ClosedLine:
     """Of the minimum-curvature line and the lines of least sum(kappa^2 ds) + w * length, the fastest under `limits`.
 
-    Each length weight w is given in units of kappa_v^2, where kappa_v = a_max / v_max^2 is the curvature the
-    car takes at its speed limit: the slower the car's top speed against its grip, the more of the lap it
+    Each length weight w is given in units of kappa_v^2, where kappa_v = a_max / v_max^2 is the sharpest
+    curve the car takes at its speed limit: the slower the car's top speed against its grip, the more of the lap it
     drives flat out, and the more the length counts. Each blend starts from the line before it; TOPPRA times
     every candidate, so the line is never slower than the minimum-curvature one.
     """
