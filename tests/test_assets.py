@@ -68,6 +68,9 @@ def test_scripts_take_a_map_by_name(maps, tmp_path_factory, capsys):
     assert args.track == str(maps / "myoval" / "myoval_map.yaml")
     args = sim2real["parse_args"](["--track", "other", "--maps-dir", str(maps), "--out", str(out / "s")])
     assert args.track == str(maps / "other" / "other.yaml")
+    train = runpy.run_path(str(REPO / "scripts" / "train.py"))
+    _, [(config, _)] = train["parse_args"](["--track", "myoval", "--maps-dir", str(maps), "--out", f"{out}/t"])
+    assert config.env.track == str(maps / "myoval" / "myoval_map.yaml")
     with pytest.raises(SystemExit) as exit_:
         evaluate["parse_args"](["pure_pursuit", "--maps-dir", f"{maps}/gone", "--track", "x", "--out", f"{out}/e"])
     assert exit_.value.code == 2
