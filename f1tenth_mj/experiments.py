@@ -19,7 +19,6 @@ import json
 import math
 import os
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.engines import Unit, make_engine, write_atomic
 from f1tenth_mj.evaluation import benchmark, plots, tables
 from f1tenth_mj.maps import load_map
+from f1tenth_mj.progress import Progress
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.logs import plot_training_curve
@@ -224,21 +224,6 @@ def training_unit(protocol: Protocol, root: Path, group: tuple[Run, ...]) -> Uni
     keys = tuple(run.key for run in group)
     return Unit(train_runs, (protocol, group, resume, until), inputs=(*maps, *keys) if resume else maps,
                 outputs=keys, name=" + ".join(keys))
-
-
-class Progress:
-    """Throughput and ETA of one stage, from the work done so far."""
-
-    def __init__(self, stage: str, total: float, what: str, log):
-        self.stage, self.total, self.what, self.log = stage, total, what, log
-        self.done, self.started = 0.0, time.perf_counter()
-
-    def update(self, work: float, line: str) -> None:
-        """`work` more is done; logs `line` with the stage's throughput and ETA."""
-        self.done = min(self.total, self.done + work)
-        rate = self.done / max(time.perf_counter() - self.started, 1e-9)
-        eta = "done" if self.done >= self.total else f"ETA {(self.total - self.done) / rate / 60:.1f} min" if rate else ""
-        self.log(f"[{self.stage}] {line}; {rate:.1f} {self.what}/s overall; {eta}")
 
 
 def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:

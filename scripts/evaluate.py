@@ -103,9 +103,17 @@ def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[
     for spec in args.specs:
         setup = benchmark.setup_from_flags(spec.name, args)
         start = time.perf_counter()
+        ended = list(finished.get(spec.name, ()))
         with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
+
+            def kept(episode: benchmark.Episode) -> None:
+                keep(episode)
+                ended.append(episode)
+                bar.set_postfix_str(_completion(ended), refresh=False)  # shown by the bar's update that follows
+
+            bar.set_postfix_str(_completion(ended), refresh=False)
             results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update,
-                                         finished=finished.get(spec.name, ()), on_episode=keep)
+                                         finished=finished.get(spec.name, ()), on_episode=kept)
         wall = time.perf_counter() - start
         episodes += results
         summaries.append(benchmark.summarize(
@@ -113,6 +121,12 @@ def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[
             seed=args.seed, wall_s=round(wall, 2),
         ))
     return episodes, summaries
+
+
+def _completion(episodes: list[benchmark.Episode]) -> str:
+    """The completion so far, as the progress bar shows it."""
+    completed = sum(e.outcome == "completed" for e in episodes)
+    return f"completed {completed}/{len(episodes)}" + (f" ({100 * completed / len(episodes):.0f}%)" if episodes else "")
 
 
 def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]) -> None:

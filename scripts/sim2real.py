@@ -21,6 +21,7 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation.agents import AgentSpec
+from f1tenth_mj.progress import Progress
 from f1tenth_mj.sim2real import closed_loop, open_loop, report, transfer
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -62,13 +63,16 @@ def run_open_loop(out: Path, args, params: VehicleParams) -> dict:
     """The standard manoeuvres and the validity sweep on the open field; their tables and figures."""
     distance = args.distance
     bench = open_loop.Bench.build(params)
+    manoeuvres = open_loop.standard_manoeuvres(params, bench.reference.config)
+    progress = Progress("open loop", len(manoeuvres) + len(args.sweep_speeds) * len(args.sweep_accels), "cases")
     rows = []
-    for manoeuvre in open_loop.standard_manoeuvres(params, bench.reference.config):
+    for manoeuvre in manoeuvres:
         comparison = bench.compare(manoeuvre)
         rows.append(comparison.row(distance, params.width))
         report.plot_manoeuvre(comparison, out / f"manoeuvre_{manoeuvre.name}.png")
+        progress.update(1, manoeuvre.name)
     report.write_table(rows, out / "open_loop", "Open loop: kinematic (kin) against MuJoCo (mj)")
-    sweep = open_loop.validity_sweep(bench, args.sweep_speeds, args.sweep_accels, distance)
+    sweep = open_loop.validity_sweep(bench, args.sweep_speeds, args.sweep_accels, distance, progress.update)
     report.write_table(sweep, out / "validity", f"Step steers: path deviation over {distance:g} m after the step")
     report.plot_validity(sweep, params.width, out / "validity.png")
     limit = open_loop.validity_limit(sweep, params.width)
@@ -79,8 +83,10 @@ def run_open_loop(out: Path, args, params: VehicleParams) -> dict:
 
 def run_closed_loop(out: Path, args, agents: list[str], params: VehicleParams) -> dict:
     """Pure pursuit and every agent in both simulators; the closed-loop and transfer tables and the paths."""
-    drives = closed_loop.drive_in_both(["pure_pursuit", *agents], args.track, args.laps, args.seed, args.obstacles,
-                                       workers=args.workers)
+    names = ["pure_pursuit", *agents]
+    progress = Progress("closed loop", len(names) * len(closed_loop.SIMULATORS) * args.laps, "episodes")
+    drives = closed_loop.drive_in_both(names, args.track, args.laps, args.seed, args.obstacles,
+                                       workers=args.workers, progress=progress.update)
     rows = closed_loop.closed_loop_rows(drives)
     report.write_table(rows, out / "closed_loop", f"Closed loop on {Path(str(args.track)).stem}, {args.laps} episodes")
     track = load_course(str(args.track), params).track

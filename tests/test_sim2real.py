@@ -147,5 +147,12 @@ def test_script_writes_tables_figures_and_a_json_summary(bench, tmp_path, capsys
     (row,) = summary["closed_loop"]
     assert row["agent"] == "pure_pursuit" and row["laps"] == 1 and row["completion_kinematic"] == 1.0
     assert 0.0 < row["rms_path_m"] < 0.3
-    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    output = capsys.readouterr()
+    printed = json.loads(output.out.strip().splitlines()[-1])
     assert printed == json.loads((tmp_path / "summary.json").read_text())
+    # Progress goes to stderr, each stage counting its work to the total: 2 manoeuvres + 2 sweep cases, 2 drives.
+    stages = [line for line in output.err.splitlines() if line.startswith("[")]
+    assert stages[0].startswith("[open loop]") and "1/4 cases" in stages[0] and "ETA" in stages[0]
+    assert "4/4 cases" in stages[3] and stages[3].endswith("done")
+    assert stages[-1].startswith("[closed loop]") and "2/2 episodes" in stages[-1] and stages[-1].endswith("done")
+    assert not [line for line in output.out.splitlines() if line.startswith("[")]

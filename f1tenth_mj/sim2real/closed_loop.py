@@ -64,21 +64,33 @@ def _drive_job(job: tuple[Setup, int]) -> list[Drive]:
 
 
 def drive_in_both(agents, track: str, laps: int, seed: int = 0, obstacles: bool = False,
-                  time_limit: float | None = None, workers: int = 2) -> dict[tuple[str, str], list[Drive]]:
-    """Every agent name in every simulator, the same `laps` seeded episodes each: {(agent, simulator): drives}."""
+                  time_limit: float | None = None, workers: int = 2,
+                  progress=None) -> dict[tuple[str, str], list[Drive]]:
+    """Every agent name in every simulator, the same `laps` seeded episodes each: {(agent, simulator): drives};
+    `progress(laps, name)` is told as each agent's episodes in one simulator have ended."""
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps!r}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
     jobs = [(Setup(agent, str(track), sim, obstacles, seed, time_limit), laps)
             for agent in agents for sim in SIMULATORS]
+    def done(setup: Setup) -> None:
+        if progress:
+            progress(laps, f"{setup.agent} in {setup.simulator}")
+
     if workers == 1 or len(jobs) == 1:
-        results = [_drive_job(job) for job in jobs]
+        results = []
+        for job in jobs:
+            results.append(_drive_job(job))
+            done(job[0])
     else:
         # spawn, as the benchmark does: a forked torch or GL state can hang the child.
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(min(workers, len(jobs)), context) as pool:
-            results = list(pool.map(_drive_job, jobs))
+            futures = {pool.submit(_drive_job, job): job[0] for job in jobs}
+            for future in concurrent.futures.as_completed(futures):
+                done(futures[future])
+            results = [future.result() for future in futures]
     return {(setup.agent, setup.simulator): drives for (setup, _), drives in zip(jobs, results)}
 
 

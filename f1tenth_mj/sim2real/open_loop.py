@@ -318,8 +318,9 @@ class Bench:
 
 
 def validity_sweep(bench: Bench, speeds=SWEEP_SPEEDS, lateral_accels=SWEEP_ACCELS,
-                   distance: float = VALIDITY_DISTANCE) -> list[dict]:
-    """Step steers at each speed sized for each nominal kinematic lateral acceleration (m/s^2); one row each.
+                   distance: float = VALIDITY_DISTANCE, progress=None) -> list[dict]:
+    """Step steers at each speed sized for each nominal kinematic lateral acceleration (m/s^2); one row each;
+    `progress(1, name)` is told of each (speed, acceleration) case as it is done or skipped.
 
     The steering for a nominal acceleration a at speed v is atan(a L / v^2) (the kinematic model's
     steady turn, neglecting its small side-slip); steerings beyond the limit are skipped.
@@ -330,10 +331,11 @@ def validity_sweep(bench: Bench, speeds=SWEEP_SPEEDS, lateral_accels=SWEEP_ACCEL
     for speed in speeds:
         for accel in lateral_accels:
             steering = float(np.arctan(accel * params.wheelbase / speed**2))
-            if steering > params.max_steering:
-                continue
-            row = bench.compare(step_steer(speed, steering, params, config, distance)).row(distance, params.width)
-            rows.append(dict(row, nominal_lateral_accel=float(accel)))
+            if steering <= params.max_steering:
+                row = bench.compare(step_steer(speed, steering, params, config, distance)).row(distance, params.width)
+                rows.append(dict(row, nominal_lateral_accel=float(accel)))
+            if progress:
+                progress(1, f"step steer {speed:g} m/s, {accel:g} m/s^2")
     return rows
 
 
