@@ -14,7 +14,7 @@ from f1tenth_mj.grid_cleaning import CleaningLimits
 from f1tenth_mj.plan.mincurv import clearance
 from f1tenth_mj.plan.raceline import SAFETY_MARGIN, centerline_plan, plan_raceline
 from f1tenth_mj.plan.speed import SpeedLimits
-from f1tenth_mj.plots import plot_track
+from f1tenth_mj.plots import plot_raceline, plot_track
 from f1tenth_mj.track import load_track
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -75,13 +75,7 @@ def main() -> None:
     }
     outputs["scene"].write_text(scene.scene_xml(spec))
     plot_track(track).figure.savefig(outputs["figure"], dpi=150)
-    ax = plot_track(track)
-    loop = np.vstack([raceline.line.xy, raceline.line.xy[:1]])
-    ax.plot(loop[:, 0], loop[:, 1], "-", color="tab:green", lw=1.0, label="racing line")
-    points = ax.scatter(*raceline.line.xy.T, c=raceline.v, s=2, cmap="viridis", zorder=3)
-    ax.figure.colorbar(points, ax=ax, label="planned speed (m/s)")
-    ax.legend(loc="best", fontsize="small")
-    ax.figure.savefig(outputs["raceline_figure"], dpi=150)
+    plot_raceline(track, raceline).figure.savefig(outputs["raceline_figure"], dpi=150)
 
     width = track.w_left + track.w_right
     summary = {

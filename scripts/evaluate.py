@@ -130,23 +130,38 @@ def _completion(episodes: list[benchmark.Episode]) -> str:
 
 
 def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]) -> None:
-    """The trajectory and training figures of each agent; the comparison table and scatter of several."""
+    """The trajectory and training figures of each agent (one speed colour range for all), the comparison table
+    and scatter of several; figures named after the runs' folders, not their paths."""
+    drawn = []
     for spec in args.specs:
         evaluator = benchmark.Evaluator(benchmark.setup_from_flags(spec.name, args))
-        trajectory = evaluator.trajectory(0)
-        ax = plots.plot_trajectory(evaluator.course.track, trajectory, evaluator.course.mincurve.line,
-                                   evaluator.config.obstacle_size, title=f"{tables.row_name(spec.task)}: episode 0")
-        plots.save(ax, args.out / f"trajectory_{_file_name(spec.name)}.png")
+        # Follow-the-Gap follows no line: it gets no reference drawn.
+        reference = None if spec.name == "follow_the_gap" else evaluator.course.mincurve.line
+        drawn.append((spec, evaluator, evaluator.trajectory(0), reference))
+    speeds = plots.shared_speed_range([trajectory for _, _, trajectory, _ in drawn])
+    for spec, evaluator, trajectory, reference in drawn:
+        name = run_name(spec)
+        title = tables.row_name(spec.task) + ("" if spec.run_dir is None else f" ({name})")
+        ax = plots.plot_trajectory(evaluator.course.track, trajectory, reference, evaluator.config.obstacle_size,
+                                   title=f"{title}: episode 0", speed_range=speeds)
+        plots.save(ax, args.out / f"trajectory_{_file_name(name)}.png")
         if spec.run_dir is not None and (spec.run_dir / "episodes.csv").is_file():
-            plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(spec.name)}.png",
-                                title=tables.row_name(spec.task))
+            plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(name)}.png",
+                                title=title)
     if len(summaries) > 1:
         tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))
         plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
 
 
-def _file_name(agent: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in agent.strip("/"))
+def run_name(spec: AgentSpec) -> str:
+    """A baseline's name, or a run's folder name (not its path) with its checkpoint if one is named."""
+    if spec.run_dir is None:
+        return spec.name
+    return spec.run_dir.resolve().name + (f":{spec.checkpoint}" if spec.checkpoint else "")
+
+
+def _file_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
 if __name__ == "__main__":

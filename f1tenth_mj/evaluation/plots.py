@@ -15,12 +15,14 @@ from matplotlib.transforms import Affine2D  # noqa: E402
 
 from f1tenth_mj.evaluation.benchmark import Trajectory  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
-from f1tenth_mj.plots import plot_track  # noqa: E402
+from f1tenth_mj.plots import colorbar, fit_to_track, legend_below, plot_track  # noqa: E402
 
 
 def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size: float = 0.6, ax=None,
-                    title: str = ""):
-    """The track in grey, the reference line dashed green, the path coloured by speed, obstacles, a crash as x."""
+                    title: str = "", speed_range: tuple[float, float] | None = None):
+    """The track in grey, the reference line dashed green (None: none, as for Follow-the-Gap), the path coloured
+    by speed over `speed_range` (m/s; the figures of one comparison share `shared_speed_range`), obstacles, a crash
+    as x; the legend under the track."""
     if len(trajectory.poses) < 2:
         raise ValueError(f"a trajectory needs at least 2 poses to draw, got {len(trajectory.poses)}")
     own_figure = ax is None
@@ -28,8 +30,7 @@ def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size
         _, ax = plt.subplots()
     plot_track(track, ax)
     if own_figure:
-        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
-        ax.figure.set_size_inches(8.0, 1.5 + 7.0 * (y1 - y0) / (x1 - x0))  # fit the track's aspect
+        fit_to_track(ax)
     if reference is not None:
         loop = np.vstack([reference.xy, reference.xy[:1]])
         ax.plot(loop[:, 0], loop[:, 1], "--", color="tab:green", lw=1.2, label="reference")
@@ -37,36 +38,59 @@ def plot_trajectory(track, trajectory: Trajectory, reference=None, obstacle_size
         square = Rectangle((x - obstacle_size / 2, y - obstacle_size / 2), obstacle_size, obstacle_size, color="black")
         square.set_transform(Affine2D().rotate_around(x, y, yaw) + ax.transData)
         ax.add_patch(square)
+    if len(trajectory.obstacles):
+        ax.plot([], [], "s", color="black", label="obstacle")
     xy = trajectory.poses[:, :2]
     segments = np.stack([xy[:-1], xy[1:]], axis=1)
-    path = LineCollection(segments, cmap="plasma", linewidths=2.0)
+    path = LineCollection(segments, cmap="plasma", linewidths=2.0, label="path (colour: speed)")
     path.set_array(0.5 * (trajectory.speeds[:-1] + trajectory.speeds[1:]))
+    if speed_range is not None:
+        path.set_clim(*speed_range)
     ax.add_collection(path)
-    ax.figure.colorbar(path, ax=ax, label="speed (m/s)", fraction=0.03, pad=0.02)
+    colorbar(ax, path, "speed (m/s)")
     if trajectory.outcome in ("crashed", "physics_failure"):
         ax.plot(*xy[-1], "x", color="red", ms=12, mew=3, label=trajectory.outcome.replace("_", " "))
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(loc="upper right", fontsize=8)
+    legend_below(ax, columns=4)
     if title:
         ax.set_title(title)
     return ax
 
 
+def shared_speed_range(trajectories) -> tuple[float, float]:
+    """One speed colour range (m/s) for the trajectory figures of a comparison: 0 to the fastest speed driven."""
+    top = max((float(np.max(t.speeds)) for t in trajectories if len(t.speeds)), default=1.0)
+    return 0.0, max(top, 1e-3)
+
+
+def comparison_points(summaries: list[dict]) -> list[tuple[str, float | None, float | None, float]]:
+    """Each agent's name, mean and spread of lap time (None without a completed lap) and completion (%)."""
+    return [(row_name(s["task"]), s["mean_laptime_s"], s["std_laptime_s"], 100.0 * s["completion_rate"])
+            for s in summaries]
+
+
 def plot_comparison(summaries: list[dict], ax=None, title: str = ""):
-    """Each agent as a point: completion rate (%) against mean lap time (s) over completed laps."""
+    """Each agent as a point: completion rate (%) against mean lap time (s) over completed laps; an agent that
+    completed no lap is drawn hollow at the right edge, at 0 %."""
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 4.5))
-    for summary in summaries:
-        if summary["mean_laptime_s"] is None:
-            continue  # no completed lap: no lap time to place it at
-        completion = 100.0 * summary["completion_rate"]
-        ax.errorbar(summary["mean_laptime_s"], completion, xerr=summary["std_laptime_s"], fmt="o", capsize=3)
-        ax.annotate(row_name(summary["task"]), (summary["mean_laptime_s"], completion), fontsize=8,
-                    xytext=(4, 4), textcoords="offset points")
+    points = comparison_points(summaries)
+    times = [time for _, time, _, _ in points if time is not None]
+    # No lap time to place it at: beyond the slowest lap, labelled so.
+    edge = 1.1 * max(times) if times else 1.0
+    for name, time, spread, completion in points:
+        if time is None:
+            ax.plot(edge, completion, "o", mfc="none", color="tab:gray")
+            ax.annotate(f"{name} (no lap)", (edge, completion), fontsize=8, xytext=(-4, 4),
+                        textcoords="offset points", ha="right")
+            continue
+        ax.errorbar(time, completion, xerr=spread, fmt="o", capsize=3)
+        ax.annotate(name, (time, completion), fontsize=8, xytext=(4, 4), textcoords="offset points")
     ax.set_xlabel("mean lap time (s)")
     ax.set_ylabel("laps completed (%)")
+    ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title)
