@@ -83,28 +83,36 @@ def moving_average(values: Sequence[float], window: int) -> np.ndarray:
     return (sums[1:] - sums[starts]) / (np.arange(1, values.size + 1) - starts)
 
 
-def plot_training_curve(episodes_csv: Path, png: Path, window: int = 100, title: str = "") -> None:
-    """The paper's training graph (average reward against episode) above the completion and crash rates."""
+CURVE_AXES = {"episode": "episode number", "step": "environment steps"}
+"""The x-axes a training curve offers: its column of episodes.csv and the label."""
+
+
+def plot_training_curve(episodes_csv: Path, png: Path, window: int = 100, title: str = "", x: str = "episode") -> None:
+    """The paper's training graph (episode returns and their moving average) above the completion and crash
+    rates, against the episode number (x="episode") or the environment steps at each episode's end (x="step")."""
+    if x not in CURVE_AXES:
+        raise ValueError(f"unknown x-axis {x!r}; choose one of {', '.join(CURVE_AXES)}")
     with Path(episodes_csv).open(newline="") as f:
         rows = list(csv.DictReader(f))
-    episode = np.array([int(r["episode"]) for r in rows])
+    abscissa = np.array([int(r[x]) for r in rows])
     returns = np.array([float(r["return"]) for r in rows])
     completed = np.array([float(r["completed"]) for r in rows])
     crashed = np.array([float(r["crashed"]) for r in rows])
 
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(7, 5), height_ratios=(2, 1))
-    top.plot(episode, returns, color="tab:blue", alpha=0.25, linewidth=0.8, label="episode return")
-    top.plot(episode, moving_average(returns, window), color="tab:blue", linewidth=2.0, label=f"average of {window}")
-    top.set_ylabel("Average reward")
+    top.plot(abscissa, returns, color="tab:blue", alpha=0.25, linewidth=0.8, label="episode return")
+    top.plot(abscissa, moving_average(returns, window), color="tab:blue", linewidth=2.0,
+             label=f"mean of the last {window}")
+    top.set_ylabel("episode return")
     top.grid(True, linestyle="--")
-    top.legend(loc="best")
-    bottom.plot(episode, moving_average(completed, window), color="tab:green", label="laps completed")
-    bottom.plot(episode, moving_average(crashed, window), color="tab:red", label="crashes")
+    top.legend(loc="best", fontsize=8)
+    bottom.plot(abscissa, moving_average(completed, window), color="tab:green", label="laps completed")
+    bottom.plot(abscissa, moving_average(crashed, window), color="tab:red", label="crashes")
     bottom.set_ylim(-0.05, 1.05)
-    bottom.set_ylabel(f"Rate (last {window})")
-    bottom.set_xlabel("Episode number")
+    bottom.set_ylabel(f"rate (last {window})")
+    bottom.set_xlabel(CURVE_AXES[x])
     bottom.grid(True, linestyle="--")
-    bottom.legend(loc="center right")
+    bottom.legend(loc="center right", fontsize=8)
     if title:
         top.set_title(title)
     fig.tight_layout()
