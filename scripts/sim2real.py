@@ -55,8 +55,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+def _run_name(agent: str) -> str:
+    """A baseline's name, or a run's folder name (not its path)."""
+    return Path(agent).resolve().name if Path(agent).is_dir() else agent
+
+
 def _file_name(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(text).name or text)
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", _run_name(text))
 
 
 def run_open_loop(out: Path, args, params: VehicleParams) -> dict:
@@ -92,7 +97,7 @@ def run_closed_loop(out: Path, args, agents: list[str], params: VehicleParams) -
     track = load_course(str(args.track), params).track
     for agent in ["pure_pursuit", *agents]:
         pair = {sim: drives[(agent, sim)][0] for (name, sim) in drives if name == agent}
-        report.plot_paths(track, pair, out / f"paths_{_file_name(agent)}.png", title=f"{agent}: episode 0")
+        report.plot_paths(track, pair, out / f"paths_{_file_name(agent)}.png", title=f"{_run_name(agent)}: episode 0")
     summary = dict(closed_loop=rows)
     if agents:
         homes = {agent: transfer.trained_in(agent) for agent in agents}

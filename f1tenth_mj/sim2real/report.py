@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from f1tenth_mj.evaluation.plots import save  # noqa: E402
 from f1tenth_mj.evaluation.tables import to_markdown  # noqa: E402
-from f1tenth_mj.plots import plot_track  # noqa: E402
+from f1tenth_mj.plots import fit_to_track, legend_below, plot_track  # noqa: E402
 from f1tenth_mj.sim2real.closed_loop import Drive  # noqa: E402
 from f1tenth_mj.sim2real.open_loop import QUANTITIES, Comparison  # noqa: E402
 
@@ -42,23 +42,43 @@ def write_table(rows: list[dict], stem, title: str = "") -> list[Path]:
     return [markdown, table]
 
 
+NOISE = 1e-6
+"""Largest magnitude (SI units) of a series that is only rounding noise: such a panel is left out."""
+
+_LABELS = {"speed": "speed (m/s)", "yaw_rate": "yaw rate (rad/s)", "lateral_accel": "lateral accel. (m/s$^2$)",
+           "slip_angle": "slip angle (rad)", "deviation": "path deviation (m)"}
+
+
+def shown_panels(comparison: Comparison) -> list[str]:
+    """The quantities (of QUANTITIES, then "deviation") whose series in either simulator exceed NOISE somewhere."""
+    series = {key: (getattr(comparison.reference, key), getattr(comparison.other, key)) for key in QUANTITIES}
+    series["deviation"] = (comparison.deviation,)
+    return [key for key, values in series.items()
+            if any(np.nanmax(np.abs(v), initial=0.0) > NOISE for v in values)]
+
+
 def plot_manoeuvre(comparison: Comparison, path, names=("kinematic", "mujoco")) -> Path:
-    """Speed, yaw rate, lateral acceleration, slip angle and path deviation against time, both simulators overlaid."""
-    fig, axes = plt.subplots(5, 1, figsize=(7, 10.5), sharex=True)
+    """Speed, yaw rate, lateral acceleration, slip angle and path deviation against time, both simulators overlaid;
+    a panel of rounding noise only (below NOISE in both) is left out and named in the title."""
+    keys = shown_panels(comparison) or ["speed"]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(7, 1.5 + 1.8 * len(keys)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
     onset = comparison.reference.time[comparison.manoeuvre.onset]
-    labels = ("speed (m/s)", "yaw rate (rad/s)", "lateral accel. (m/s$^2$)", "slip angle (rad)")
-    for ax, key, label in zip(axes, QUANTITIES, labels):
-        for name, trace in zip(names, (comparison.reference, comparison.other)):
-            ax.plot(trace.time, getattr(trace, key), color=_COLOURS.get(name), lw=1.2, label=name)
-        ax.set_ylabel(label)
-    axes[-1].plot(comparison.reference.time, comparison.deviation, color="black", lw=1.2)
-    axes[-1].set_ylabel("path deviation (m)")
-    axes[-1].set_xlabel("time (s)")
-    for ax in axes:
+    for ax, key in zip(axes, keys):
+        if key == "deviation":
+            ax.plot(comparison.reference.time, comparison.deviation, color="black", lw=1.2)
+        else:
+            for name, trace in zip(names, (comparison.reference, comparison.other)):
+                ax.plot(trace.time, getattr(trace, key), color=_COLOURS.get(name), lw=1.2, label=name)
+        ax.set_ylabel(_LABELS[key])
         ax.axvline(onset, color="grey", ls=":", lw=1.0)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title(comparison.manoeuvre.name)
+    axes[-1].set_xlabel("time (s)")
+    if keys[0] != "deviation":
+        axes[0].legend(loc="best", fontsize=8)
+    left_out = [_LABELS[key].split(" (")[0] for key in _LABELS if key not in keys]
+    note = f"\n(not shown, below {NOISE:g} in both: {', '.join(left_out)})" if left_out else ""
+    axes[0].set_title(comparison.manoeuvre.name + note, fontsize=10)
     return save(axes[0], path)
 
 
@@ -80,12 +100,13 @@ def plot_validity(rows: list[dict], width: float, path) -> Path:
 
 def plot_paths(track, drives: dict[str, Drive], path, title: str = "") -> Path:
     """The track with the driven paths of one episode in each simulator overlaid."""
-    _, ax = plt.subplots(figsize=(7, 6))
+    _, ax = plt.subplots()
     plot_track(track, ax)
+    fit_to_track(ax)
     for name, drive in drives.items():
         ax.plot(drive.xy[:, 0], drive.xy[:, 1], color=_COLOURS.get(name), lw=1.3,
                 label=f"{name}: {drive.episode.outcome}")
-    ax.legend(fontsize=8, loc="best")
+    legend_below(ax)
     if title:
         ax.set_title(title)
     return save(ax, path)
