@@ -1,7 +1,8 @@
 """Offscreen videos of one episode through MuJoCo's renderer: chase and top-down cameras, rays, racing line.
 
 A MuJoCo episode is drawn from the simulator's own model and data; a kinematic episode is replayed in the
-same scene by placing the car's free joint at each pose. Frames go to an H.264 MP4 through imageio-ffmpeg.
+same scene by placing the car's free joint at each pose. Each frame carries the time and speed in its corner, the
+last one (held for a second) the outcome too. Frames go to an H.264 MP4 through imageio-ffmpeg.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pathlib import Path  # noqa: E402
 import imageio  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
 from f1tenth_mj import scene  # noqa: E402
 from f1tenth_mj.sim import car_model  # noqa: E402
@@ -167,6 +169,25 @@ class PoseReplay:
         return self.data
 
 
+def overlay(image: np.ndarray, lines: list[str]) -> np.ndarray:
+    """The (H, W, 3) uint8 image with text lines on a dark box in its top-left corner, sized to the image."""
+    picture = Image.fromarray(image)
+    draw = ImageDraw.Draw(picture, "RGBA")
+    font = ImageFont.load_default(size=max(8, image.shape[0] // 24))
+    text = "\n".join(lines)
+    margin = max(2, image.shape[0] // 120)
+    left, top, right, bottom = draw.multiline_textbbox((2 * margin, 2 * margin), text, font=font)
+    draw.rectangle((left - margin, top - margin, right + margin, bottom + margin), fill=(0, 0, 0, 150))
+    draw.multiline_text((2 * margin, 2 * margin), text, font=font, fill=(255, 255, 255, 255))
+    return np.asarray(picture)
+
+
+def state_lines(state: SimState, outcome: str | None = None) -> list[str]:
+    """What a frame's overlay says: time and speed, and the outcome once the episode has ended."""
+    lines = [f"t {state.time:6.2f} s", f"v {state.speed:5.2f} m/s"]
+    return lines + [outcome.replace("_", " ")] if outcome else lines
+
+
 def video_writer(path, fps: int):
     """An imageio writer that encodes (H, W, 3) uint8 frames as an H.264 MP4 (close it, or use it in a with)."""
     if fps < 1:
@@ -180,28 +201,38 @@ def video_writer(path, fps: int):
 
 def render_episode(evaluator, path, episode: int = 0, camera: str = "chase", width: int = 640, height: int = 480,
                    fps: int = 30, rays: bool = False, raceline: bool = False) -> tuple[int, str]:
-    """Renders one episode of an evaluation (`benchmark.Evaluator`) to an MP4; returns the frame count and outcome."""
+    """Renders one episode of an evaluation (`benchmark.Evaluator`) to an MP4, its final state held for a second
+    with the outcome; returns the frame count and outcome."""
     sim, config = evaluator.sim, evaluator.config
     obstacles = evaluator.obstacles(episode)
     replay = None if hasattr(sim, "data") else PoseReplay(evaluator.course.track, evaluator.params, config)
     model = sim.model if replay is None else replay.model
     line = evaluator.course.mincurve.line.xy if raceline else None
     renderer = FrameRenderer(model, camera, width, height, line, config if rays else None)
-    frames = 0
+    frames, last = 0, None
+
+    def image(sim_, state, outcome=None):
+        data = sim_.data if replay is None else replay.show(state, obstacles)
+        return overlay(renderer.frame(data, state), state_lines(state, outcome))
 
     with video_writer(path, fps) as writer:
 
         def capture(sim_, state):
-            nonlocal frames
+            nonlocal frames, last
+            last = sim_, state
             # Frames fall on the first control step at or after each frame time.
             if state.time + 1e-9 < frames / fps:
                 return
-            data = sim_.data if replay is None else replay.show(state, obstacles)
-            writer.append_data(renderer.frame(data, state))
+            writer.append_data(image(sim_, state))
             frames += 1
 
         try:
             outcome = evaluator.episode(episode, on_step=capture).outcome
+            if last is not None:
+                final = image(*last, outcome)
+                for _ in range(fps):
+                    writer.append_data(final)
+                frames += fps
         finally:
             renderer.close()
     return frames, outcome

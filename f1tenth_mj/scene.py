@@ -1,7 +1,7 @@
-"""The track scene, built in memory with MjSpec: floor, walls, obstacle slots, light and a top-down camera.
+"""The track scene, built in memory with MjSpec: floor, drivable area, walls, obstacle slots, light, top camera.
 
 The car is attached later (MjSpec.attach), so the scene leaves the world free around the track.
-Geom groups: 0 floor, 1 wall collision boxes, 2 wall visual mesh, 3 car collision, 4 obstacles.
+Geom groups: 0 floor, 1 wall collision boxes, 2 visuals (wall mesh, drivable area), 3 car collision, 4 obstacles.
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ TOP_FOVY = 45.0
 """Vertical field of view (degrees, as MJCF has it for cameras) of the top-down camera."""
 
 _WALL_RGBA = (0.55, 0.35, 0.25, 1.0)
+_DRIVABLE_RGBA = (0.4, 0.42, 0.45, 1.0)
+_DRIVABLE_HEIGHT = (0.001, 0.003)
+"""Bottom and top (m) of the drivable-area slab: just above the floor, far below the lidar plane."""
 _OBSTACLE_RGBA = (0.9, 0.45, 0.1, 1.0)
 
 
@@ -46,6 +49,8 @@ def track_spec(track_or_map, num_obstacle_slots: int = 4, obstacle_size: float =
     spec.compiler.degree = False
     spec.visual.quality.offsamples = 0
     _add_floor(spec, center, half + 2.0)
+    if region is not None:
+        _add_drivable_area(spec, track_or_map)
     _add_walls(spec, grid, boxes)
     _add_obstacle_slots(spec, num_obstacle_slots, obstacle_size)
     spec.worldbody.add_light(
@@ -107,6 +112,24 @@ def _add_floor(spec: mujoco.MjSpec, center: np.ndarray, half: np.ndarray) -> Non
     spec.worldbody.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[*center, 0.0], size=[*half, 1.0],
         material="floor", group=0, friction=[1.0, 0.005, 0.0001],
+    )
+
+
+def _add_drivable_area(spec: mujoco.MjSpec, track) -> None:
+    """A thin lighter slab between the track's width bounds, so the top view reads as a track; visual only."""
+    line = track.centerline
+    edges = [line.xy + track.w_left[:, None] * line.normals, line.xy - track.w_right[:, None] * line.normals]
+    n = len(line.xy)
+    # Layers bottom-left, bottom-right, top-left, top-right; each ring of quads joins two of them.
+    vertices = np.concatenate([np.column_stack([edge, np.full(n, z)]) for z in _DRIVABLE_HEIGHT for edge in edges])
+    i, j = np.arange(n), (np.arange(n) + 1) % n
+    faces = []
+    for a, b in ((2, 3), (1, 0), (0, 2), (3, 1)):  # top, bottom, left side, right side, all facing out
+        faces += [np.column_stack([a * n + i, b * n + i, b * n + j]), np.column_stack([a * n + i, b * n + j, a * n + j])]
+    spec.add_mesh(name="drivable", uservert=vertices.ravel().tolist(), userface=np.concatenate(faces).ravel().tolist())
+    spec.worldbody.add_geom(
+        name="drivable_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="drivable", group=2,
+        contype=0, conaffinity=0, rgba=_DRIVABLE_RGBA,
     )
 
 
