@@ -4,6 +4,7 @@ import json
 import math
 import os
 import runpy
+import shutil
 import signal
 import subprocess
 import sys
@@ -116,19 +117,31 @@ def test_bad_agent_name_is_refused():
         AgentSpec.parse("no_such_agent")
 
 
-def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys):
+def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys, run_dir):
     script = runpy.run_path(str(REPO / "scripts" / "evaluate.py"))
+    run = tmp_path / "runs" / "cth_seed0"  # a run's figures are named after its folder, not its path
+    shutil.copytree(run_dir, run)
+    (run / "episodes.csv").write_text("episode,step,return,length,lap_time,completed,crashed,physics_failure,"
+                                      "truncated\n0,100,1.5,100,nan,0,1,0,0\n1,250,2.5,150,nan,0,1,0,0\n")
     out = tmp_path / "b2"
-    argv = ["pure_pursuit", "follow_the_gap", "--track", TRACK, "--simulator", "kinematic", "--obstacles",
-            "--laps", "1", "--workers", "1", "--out", str(out), "--no-progress"]
+    argv = ["pure_pursuit", "follow_the_gap", str(run), "--track", TRACK, "--simulator", "kinematic", "--obstacles",
+            "--laps", "2", "--workers", "1", "--out", str(out)]
     script["main"](argv)
-    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert [s["agent"] for s in printed] == ["pure_pursuit", "follow_the_gap"]
+    output = capsys.readouterr()
+    printed = json.loads(output.out.strip().splitlines()[-1])
+    assert [s["agent"] for s in printed] == ["pure_pursuit", "follow_the_gap", str(run)]
     assert json.loads((out / "summary.json").read_text()) == printed
-    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 2 * 1
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 3 * 2
     for name in ("comparison.md", "comparison.csv", "comparison.png", "trajectory_pure_pursuit.png",
-                 "trajectory_follow_the_gap.png"):
+                 "trajectory_follow_the_gap.png", "trajectory_cth_seed0.png", "training_cth_seed0.png"):
         assert (out / name).stat().st_size > 0, name
+    assert len(list(out.glob("*.png"))) == 5
+    # The bar on stderr shows the completion so far of each agent, as its episodes end; stdout is the JSON only.
+    for summary in printed:
+        completed = summary["completed"]
+        assert f"completed {completed}/2 ({100 * completed / 2:.0f}%)" in output.err
+    assert "completed 0/1" in output.err or "completed 1/1" in output.err
+    assert len(output.out.strip().splitlines()) == 1
 
 
 def test_finished_episodes_are_kept_and_only_the_others_run(pure_pursuit_episodes):

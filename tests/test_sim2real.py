@@ -9,7 +9,7 @@ import pytest
 
 from f1tenth_mj.evaluation.benchmark import SIMULATORS, Episode
 from f1tenth_mj.sim.base import SimConfig
-from f1tenth_mj.sim2real import closed_loop, open_loop, transfer
+from f1tenth_mj.sim2real import closed_loop, open_loop, report, transfer
 from f1tenth_mj.vehicle import VehicleParams
 from conftest import REPO
 
@@ -45,6 +45,14 @@ def test_hard_step_steer_at_top_speed_slides_the_mujoco_car_only(bench):
     assert row["yaw_rate_mj_ss"] < 0.5 * row["yaw_rate_kin_ss"]
     assert row["deviation_max_m"] > 1.0
     assert not row["valid"]
+
+
+def test_manoeuvre_figures_leave_out_panels_of_rounding_noise(bench):
+    config = bench.reference.config
+    straight = bench.compare(open_loop.speed_steps((3.0, 0.0), PARAMS, config))
+    assert report.shown_panels(straight) == ["speed"]  # yaw, lateral acceleration, slip, deviation: ~1e-12 only
+    turn = bench.compare(open_loop.step_steer(3.0, 0.15, PARAMS, config, distance=2.0))
+    assert report.shown_panels(turn) == [*open_loop.QUANTITIES, "deviation"]
 
 
 def test_validity_limit_interpolates_the_crossing_per_speed():
