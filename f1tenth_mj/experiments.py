@@ -445,6 +445,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
     track = resolve_track(protocol.track, out)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
+    drawn = []  # the trajectory figures, drawn once all are known: they share one speed colour range
     for run in trained:
         if run.seed == protocol.seeds[0]:
             plot_training_curve(out / run.key / "episodes.csv", figures / f"training_{run.simulator}_{run.task}.png",
@@ -452,12 +453,14 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
             for obstacles in (False, True):
                 evaluator = benchmark.Evaluator(benchmark.Setup(str(out / run.key), track, run.simulator,
                                                                 obstacles, protocol.seed))
-                reference = getattr(evaluator.course, "mincurve" if "mincurve" in run.task else "centerline").line
-                ax = plots.plot_trajectory(evaluator.course.track, evaluator.trajectory(0), reference,
-                                           evaluator.config.obstacle_size,
-                                           title=f"{tables.row_name(run.task)} ({run.simulator}"
-                                                 f"{', obstacles' if obstacles else ''})")
-                plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
+                drawn.append((run, obstacles, evaluator, evaluator.trajectory(0)))
+    speeds = plots.shared_speed_range([trajectory for *_, trajectory in drawn])
+    for run, obstacles, evaluator, trajectory in drawn:
+        reference = getattr(evaluator.course, "mincurve" if "mincurve" in run.task else "centerline").line
+        ax = plots.plot_trajectory(evaluator.course.track, trajectory, reference, evaluator.config.obstacle_size,
+                                   title=f"{tables.row_name(run.task)} ({run.simulator}"
+                                         f"{', obstacles' if obstacles else ''})", speed_range=speeds)
+        plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
 
     # Every agent also races in the simulators it did not train in: the sim-to-sim transfer.
     transfer = {(e.setup.agent, e.setup.simulator): episodes_of[e.folder]
