@@ -139,8 +139,7 @@ def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]
         reference = None if spec.name == "follow_the_gap" else evaluator.course.mincurve.line
         drawn.append((spec, evaluator, evaluator.trajectory(0), reference))
     speeds = plots.shared_speed_range([trajectory for _, _, trajectory, _ in drawn])
-    for spec, evaluator, trajectory, reference in drawn:
-        name = run_name(spec)
+    for name, (spec, evaluator, trajectory, reference) in zip(run_names(args.specs), drawn):
         title = tables.row_name(spec.task) + ("" if spec.run_dir is None else f" ({name})")
         ax = plots.plot_trajectory(evaluator.course.track, trajectory, reference, evaluator.config.obstacle_size,
                                    title=f"{title}: episode 0", speed_range=speeds)
@@ -153,11 +152,19 @@ def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]
         plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
 
 
-def run_name(spec: AgentSpec) -> str:
-    """A baseline's name, or a run's folder name (not its path) with its checkpoint if one is named."""
-    if spec.run_dir is None:
-        return spec.name
-    return spec.run_dir.resolve().name + (f":{spec.checkpoint}" if spec.checkpoint else "")
+def run_names(specs: list[AgentSpec]) -> list[str]:
+    """Each baseline's name, or run's folder name (not its path) with its checkpoint if one is named; runs whose
+    folders share a name are told apart by their parent folder, so no figure replaces another's."""
+    folders = [spec.run_dir.resolve().name for spec in specs if spec.run_dir is not None]
+
+    def name(spec: AgentSpec) -> str:
+        if spec.run_dir is None:
+            return spec.name
+        folder = spec.run_dir.resolve()
+        parent = f"{folder.parent.name}_" if folders.count(folder.name) > 1 else ""
+        return parent + folder.name + (f":{spec.checkpoint}" if spec.checkpoint else "")
+
+    return [name(spec) for spec in specs]
 
 
 def _file_name(name: str) -> str:

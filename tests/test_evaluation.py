@@ -144,6 +144,16 @@ def test_script_writes_tables_figures_and_prints_the_summary(tmp_path, capsys, r
     assert len(output.out.strip().splitlines()) == 1
 
 
+def test_figure_names_are_run_folders_told_apart_by_their_parents(tmp_path, run_dir):
+    run_names = runpy.run_path(str(REPO / "scripts" / "evaluate.py"))["run_names"]
+    for parent in ("kinematic", "mujoco"):
+        shutil.copytree(run_dir, tmp_path / parent / "cth")
+    specs = [AgentSpec.parse(text) for text in (
+        "follow_the_gap", str(tmp_path / "kinematic" / "cth"), f"{tmp_path / 'mujoco' / 'cth'}:100")]
+    assert run_names(specs) == ["follow_the_gap", "kinematic_cth", "mujoco_cth:100"]
+    assert run_names(specs[1:2]) == ["cth"]
+
+
 def test_finished_episodes_are_kept_and_only_the_others_run(pure_pursuit_episodes):
     seen = []
     episodes = benchmark.evaluate(_setup("pure_pursuit"), laps=6, workers=2, finished=pure_pursuit_episodes[:4],

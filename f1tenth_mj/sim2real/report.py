@@ -103,8 +103,9 @@ def plot_paths(track, drives: dict[str, Drive], path, title: str = "") -> Path:
     _, ax = plt.subplots()
     plot_track(track, ax)
     fit_to_track(ax)
-    for name, drive in drives.items():
-        ax.plot(drive.xy[:, 0], drive.xy[:, 1], color=_COLOURS.get(name), lw=1.3,
+    for k, (name, drive) in enumerate(drives.items()):
+        # Dashed after the first: two simulators' paths often lie on one another.
+        ax.plot(drive.xy[:, 0], drive.xy[:, 1], "--" if k else "-", color=_COLOURS.get(name), lw=1.3,
                 label=f"{name}: {drive.episode.outcome}")
     legend_below(ax)
     if title:
