@@ -19,7 +19,6 @@ import json
 import math
 import os
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.engines import Unit, make_engine, write_atomic
 from f1tenth_mj.evaluation import benchmark, plots, tables
 from f1tenth_mj.maps import load_map
+from f1tenth_mj.progress import Progress
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.logs import plot_training_curve
@@ -224,21 +224,6 @@ def training_unit(protocol: Protocol, root: Path, group: tuple[Run, ...]) -> Uni
     keys = tuple(run.key for run in group)
     return Unit(train_runs, (protocol, group, resume, until), inputs=(*maps, *keys) if resume else maps,
                 outputs=keys, name=" + ".join(keys))
-
-
-class Progress:
-    """Throughput and ETA of one stage, from the work done so far."""
-
-    def __init__(self, stage: str, total: float, what: str, log):
-        self.stage, self.total, self.what, self.log = stage, total, what, log
-        self.done, self.started = 0.0, time.perf_counter()
-
-    def update(self, work: float, line: str) -> None:
-        """`work` more is done; logs `line` with the stage's throughput and ETA."""
-        self.done = min(self.total, self.done + work)
-        rate = self.done / max(time.perf_counter() - self.started, 1e-9)
-        eta = "done" if self.done >= self.total else f"ETA {(self.total - self.done) / rate / 60:.1f} min" if rate else ""
-        self.log(f"[{self.stage}] {line}; {rate:.1f} {self.what}/s overall; {eta}")
 
 
 def train_all(protocol: Protocol, root: Path, engine, log=print) -> set[str]:
@@ -460,6 +445,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
     track = resolve_track(protocol.track, out)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
+    drawn = []  # the trajectory figures, drawn once all are known: they share one speed colour range
     for run in trained:
         if run.seed == protocol.seeds[0]:
             plot_training_curve(out / run.key / "episodes.csv", figures / f"training_{run.simulator}_{run.task}.png",
@@ -467,12 +453,14 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
             for obstacles in (False, True):
                 evaluator = benchmark.Evaluator(benchmark.Setup(str(out / run.key), track, run.simulator,
                                                                 obstacles, protocol.seed))
-                reference = getattr(evaluator.course, "mincurve" if "mincurve" in run.task else "centerline").line
-                ax = plots.plot_trajectory(evaluator.course.track, evaluator.trajectory(0), reference,
-                                           evaluator.config.obstacle_size,
-                                           title=f"{tables.row_name(run.task)} ({run.simulator}"
-                                                 f"{', obstacles' if obstacles else ''})")
-                plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
+                drawn.append((run, obstacles, evaluator, evaluator.trajectory(0)))
+    speeds = plots.shared_speed_range([trajectory for *_, trajectory in drawn])
+    for run, obstacles, evaluator, trajectory in drawn:
+        reference = getattr(evaluator.course, "mincurve" if "mincurve" in run.task else "centerline").line
+        ax = plots.plot_trajectory(evaluator.course.track, trajectory, reference, evaluator.config.obstacle_size,
+                                   title=f"{tables.row_name(run.task)} ({run.simulator}"
+                                         f"{', obstacles' if obstacles else ''})", speed_range=speeds)
+        plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
 
     # Every agent also races in the simulators it did not train in: the sim-to-sim transfer.
     transfer = {(e.setup.agent, e.setup.simulator): episodes_of[e.folder]

@@ -107,9 +107,17 @@ def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[
     for spec in args.specs:
         setup = benchmark.setup_from_flags(spec.name, args)
         start = time.perf_counter()
+        ended = list(finished.get(spec.name, ()))
         with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
+
+            def kept(episode: benchmark.Episode) -> None:
+                keep(episode)
+                ended.append(episode)
+                bar.set_postfix_str(_completion(ended), refresh=False)  # shown by the bar's update that follows
+
+            bar.set_postfix_str(_completion(ended), refresh=False)
             results = benchmark.evaluate(setup, args.laps, args.workers, progress=bar.update,
-                                         finished=finished.get(spec.name, ()), on_episode=keep)
+                                         finished=finished.get(spec.name, ()), on_episode=kept)
         wall = time.perf_counter() - start
         episodes += results
         summaries.append(benchmark.summarize(
@@ -119,24 +127,52 @@ def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[
     return episodes, summaries
 
 
+def _completion(episodes: list[benchmark.Episode]) -> str:
+    """The completion so far, as the progress bar shows it."""
+    completed = sum(e.outcome == "completed" for e in episodes)
+    return f"completed {completed}/{len(episodes)}" + (f" ({100 * completed / len(episodes):.0f}%)" if episodes else "")
+
+
 def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]) -> None:
-    """The trajectory and training figures of each agent; the comparison table and scatter of several."""
+    """The trajectory and training figures of each agent (one speed colour range for all), the comparison table
+    and scatter of several; figures named after the runs' folders, not their paths."""
+    drawn = []
     for spec in args.specs:
         evaluator = benchmark.Evaluator(benchmark.setup_from_flags(spec.name, args))
-        trajectory = evaluator.trajectory(0)
-        ax = plots.plot_trajectory(evaluator.course.track, trajectory, evaluator.course.mincurve.line,
-                                   evaluator.config.obstacle_size, title=f"{tables.row_name(spec.task)}: episode 0")
-        plots.save(ax, args.out / f"trajectory_{_file_name(spec.name)}.png")
+        # Follow-the-Gap follows no line: it gets no reference drawn.
+        reference = None if spec.name == "follow_the_gap" else evaluator.course.mincurve.line
+        drawn.append((spec, evaluator, evaluator.trajectory(0), reference))
+    speeds = plots.shared_speed_range([trajectory for _, _, trajectory, _ in drawn])
+    for name, (spec, evaluator, trajectory, reference) in zip(run_names(args.specs), drawn):
+        title = tables.row_name(spec.task) + ("" if spec.run_dir is None else f" ({name})")
+        ax = plots.plot_trajectory(evaluator.course.track, trajectory, reference, evaluator.config.obstacle_size,
+                                   title=f"{title}: episode 0", speed_range=speeds)
+        plots.save(ax, args.out / f"trajectory_{_file_name(name)}.png")
         if spec.run_dir is not None and (spec.run_dir / "episodes.csv").is_file():
-            plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(spec.name)}.png",
-                                title=tables.row_name(spec.task))
+            plot_training_curve(spec.run_dir / "episodes.csv", args.out / f"training_{_file_name(name)}.png",
+                                title=title)
     if len(summaries) > 1:
         tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))
         plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
 
 
-def _file_name(agent: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in agent.strip("/"))
+def run_names(specs: list[AgentSpec]) -> list[str]:
+    """Each baseline's name, or run's folder name (not its path) with its checkpoint if one is named; runs whose
+    folders share a name are told apart by their parent folder, so no figure replaces another's."""
+    folders = [spec.run_dir.resolve().name for spec in specs if spec.run_dir is not None]
+
+    def name(spec: AgentSpec) -> str:
+        if spec.run_dir is None:
+            return spec.name
+        folder = spec.run_dir.resolve()
+        parent = f"{folder.parent.name}_" if folders.count(folder.name) > 1 else ""
+        return parent + folder.name + (f":{spec.checkpoint}" if spec.checkpoint else "")
+
+    return [name(spec) for spec in specs]
+
+
+def _file_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
 if __name__ == "__main__":
