@@ -105,3 +105,15 @@ def test_human_rendering_without_a_display_is_a_clear_error(monkeypatch):
         gym_adapter.GymRacingEnv("cth_mincurve", render_mode="human", track=TRACK, simulator="kinematic")
     with pytest.raises(ValueError, match="'video'"):
         gym_adapter.GymRacingEnv("cth_mincurve", render_mode="video", track=TRACK, simulator="kinematic")
+
+
+def test_a_vector_of_tasks_through_gymnasium_make_vec():
+    """Gymnasium's vector API over the registered ids: one task per sub-env, each seeded on its own."""
+    envs = gym.make_vec("f1tenth_mj/cth_mincurve-v0", num_envs=2, vectorization_mode="sync",
+                              track="oval_small", simulator="kinematic")
+    observations, info = envs.reset(seed=3)
+    assert observations.shape == (2, 14) and info["crashed"].shape == (2,)
+    for _ in range(5):
+        observations, rewards, terminated, truncated, info = envs.step(np.zeros((2, 1), np.float32))
+    assert np.all(np.isfinite(observations)) and rewards.shape == (2,)
+    envs.close()
