@@ -17,25 +17,18 @@ import time
 from pathlib import Path
 
 from f1tenth_mj.cli import HelpFormatter
+from f1tenth_mj.cli_errors import positive_int
 from f1tenth_mj.readme import replace_block
 from f1tenth_mj.rl.speed import training_benchmark
 from f1tenth_mj.speed_table import load_summaries, save_summary, speed_table
-
-
-def positive(text: str) -> int:
-    """An integer >= 1 (argparse type)."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def main() -> None:
     """Run the benchmark, print the JSON summary last."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--track", default="oval_small", help="Built-in track name or map YAML.")
-    parser.add_argument("--steps", type=positive, default=3000, help="Training steps per measured run (and agent).")
-    parser.add_argument("--population", type=positive, default=6, help="Agents of the population measurement.")
+    parser.add_argument("--steps", type=positive_int, default=3000, help="Training steps per measured run (and agent).")
+    parser.add_argument("--population", type=positive_int, default=6, help="Agents of the population measurement.")
     parser.add_argument("--readme", type=Path, default=None,
                         help="Also save the summary (results/speed/training.json) and write this README's speed table.")
     args = parser.parse_args()

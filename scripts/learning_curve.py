@@ -15,16 +15,9 @@ import sys
 from pathlib import Path
 
 from f1tenth_mj.cli import HelpFormatter
+from f1tenth_mj.cli_errors import positive_int
 from f1tenth_mj.readme import check_block, replace_block
 from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_table, find_runs, plot_curves
-
-
-def positive(text: str) -> int:
-    """An integer >= 1 (argparse type)."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def main() -> None:
@@ -32,10 +25,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="Run folders, or folders holding run folders.")
     parser.add_argument("--out", type=Path, required=True, help="Folder of learning_curves.csv and learning_curves.png.")
-    parser.add_argument("--laps", type=positive, default=200, help="Laps with obstacles per checkpoint.")
-    parser.add_argument("--every", type=positive, default=10_000, help="Evaluate checkpoints on this grid of steps.")
+    parser.add_argument("--laps", type=positive_int, default=200, help="Laps with obstacles per checkpoint.")
+    parser.add_argument("--every", type=positive_int, default=10_000, help="Evaluate checkpoints on this grid of steps.")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the laps' obstacles.")
-    parser.add_argument("--workers", type=positive, default=2, help="Worker processes.")
+    parser.add_argument("--workers", type=positive_int, default=2, help="Worker processes.")
     parser.add_argument("--readme", type=Path, default=None, help="Also write final.md into this Markdown file's block.")
     parser.add_argument("--block", default="ablation", help="Name of the --readme block (<!-- NAME:begin -->).")
     args = parser.parse_args()
