@@ -137,7 +137,8 @@ def track_files(reference: str, root: Path) -> tuple[str, ...]:
 def track_digest(reference: str, root: Path) -> str | None:
     """SHA-256 of a map's files (None for a built-in name): the same map, wherever it was moved."""
     files = track_files(reference, root)
-    return hashlib.sha256(b"".join(Path(resolve_track(f, root)).read_bytes() for f in files)).hexdigest() if files else None
+    base = Path(root).resolve()
+    return hashlib.sha256(b"".join((base / f).read_bytes() for f in files)).hexdigest() if files else None
 
 
 def _check_same_track(root: Path, reference: str) -> None:
