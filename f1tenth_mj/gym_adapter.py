@@ -20,7 +20,7 @@ from dm_control.rl import control
 
 import tasks
 from f1tenth_mj.envs import STATUS_KEYS
-from f1tenth_mj.planners.modification import POLICY_KEYS
+from f1tenth_mj.planners.modification import POLICY_KEYS, policy_vector
 
 NAMESPACE = "f1tenth_mj"
 
@@ -91,7 +91,7 @@ class GymRacingEnv(gym.Env):
         )
 
     def _split(self, observation):
-        flat = np.concatenate([np.asarray(observation[key], np.float32).ravel() for key in POLICY_KEYS])
+        flat = policy_vector(observation)
         # The MuJoCo car's wheel angle, read from its joints, can pass the steering limit by a hair (4e-5 of it
         # seen): the space holds the limits themselves.
         flat = np.clip(flat, self.observation_space.low, self.observation_space.high)

@@ -19,7 +19,8 @@ from f1tenth_mj.rl.factories import (
     make_population_env,
     make_population_loss,
 )
-from f1tenth_mj.rl.population_env import policy_vector, reseed
+from f1tenth_mj.planners.modification import policy_vector
+from f1tenth_mj.rl.population_env import reseed
 from f1tenth_mj.rl.replay import PopulationReplay
 from f1tenth_mj.rl.train import check_population, td3_update, train_population
 

@@ -7,11 +7,17 @@ from collections import OrderedDict
 
 import numpy as np
 
+from f1tenth_mj.planners import require_positive
 from f1tenth_mj.sim.base import SimConfig, SimState
 from f1tenth_mj.vehicle import VehicleParams
 
 POLICY_KEYS = ("speed", "steering", "pp_speed", "pp_steering", "ranges")
 """The paper's state vector, in the order the network reads it."""
+
+
+def policy_vector(observation) -> np.ndarray:
+    """The network input of a task observation: POLICY_KEYS concatenated, float32."""
+    return np.concatenate([np.asarray(observation[key], np.float32).ravel() for key in POLICY_KEYS])
 
 SPEED_RULES = ("raceline", "steering", "lateral_accel")
 """How the planner sets the speed reference: the path follower's (racing-line) speed, from the modified steering,
@@ -35,9 +41,7 @@ class ModificationPlanner:
                  v_max_planner: float = 6.0, f_s: float = 0.9, turn_grip: float = 0.5):
         if speed_rule not in SPEED_RULES:
             raise ValueError(f"unknown speed_rule {speed_rule!r}; choose one of {', '.join(SPEED_RULES)}")
-        for name, value in (("v_max_planner", v_max_planner), ("f_s", f_s), ("turn_grip", turn_grip)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive, got {value!r}")
+        require_positive(v_max_planner=v_max_planner, f_s=f_s, turn_grip=turn_grip)
         self.path_follower = path_follower
         self.params = params
         self.config = config

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 
 from f1tenth_mj import files
-from f1tenth_mj.planners.modification import POLICY_KEYS
+from f1tenth_mj.planners.modification import policy_vector
 from f1tenth_mj.rl.config import NetworkConfig
 from f1tenth_mj.rl.factories import make_actor
 
@@ -174,7 +174,7 @@ class Policy:
         self.meta = dict(meta)
 
     def __call__(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
-        vector = np.concatenate([np.asarray(observation[k], np.float32).ravel() for k in POLICY_KEYS])
+        vector = policy_vector(observation)
         if vector.shape != (self.meta["obs_dim"],):
             raise ValueError(f"observation has {vector.size} values, the policy expects {self.meta['obs_dim']}")
         with torch.no_grad():

@@ -20,7 +20,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from f1tenth_mj.envs import STATUS_KEYS
-from f1tenth_mj.planners.modification import POLICY_KEYS
+from f1tenth_mj.planners.modification import policy_vector
 
 
 def reseed(rng: np.random.RandomState | np.random.Generator, seed_sequence: np.random.SeedSequence) -> None:
@@ -31,11 +31,6 @@ def reseed(rng: np.random.RandomState | np.random.Generator, seed_sequence: np.r
         rng.seed(seed_sequence.generate_state(4))
     else:
         raise ValueError(f"task randomness must be a numpy RandomState or Generator, got {type(rng).__name__}")
-
-
-def policy_vector(observation) -> np.ndarray:
-    """The network input of a task observation: POLICY_KEYS concatenated, float32."""
-    return np.concatenate([np.asarray(observation[key], np.float32).ravel() for key in POLICY_KEYS])
 
 
 class PopulationEnv(EnvBase):
