@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from f1tenth_mj.planners import require_positive
 from f1tenth_mj.sim.base import SimState
 
 LOOKAHEAD = 1.0
@@ -20,10 +21,7 @@ class PurePursuit:
 
     def __init__(self, raceline, wheelbase: float, lookahead: float = LOOKAHEAD, speed_scale: float = 1.0,
                  max_steering: float = 0.4):
-        for name, value in (("wheelbase", wheelbase), ("lookahead", lookahead), ("speed_scale", speed_scale),
-                            ("max_steering", max_steering)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive, got {value!r}")
+        require_positive(wheelbase=wheelbase, lookahead=lookahead, speed_scale=speed_scale, max_steering=max_steering)
         self.raceline = raceline
         self.wheelbase = wheelbase
         self.lookahead = lookahead

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from f1tenth_mj.planners import require_positive
 from f1tenth_mj.sim.base import SimState
 
 GRAVITY = 9.81
@@ -47,10 +48,8 @@ class WaypointFollower:
 
     def __init__(self, waypoints: Waypoints, wheelbase: float, lookahead: float = 1.5, speed_scale: float = 0.9,
                  grip: float = 0.523, max_steering: float = 0.4):
-        for name, value in (("wheelbase", wheelbase), ("lookahead", lookahead), ("speed_scale", speed_scale),
-                            ("grip", grip), ("max_steering", max_steering)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive, got {value!r}")
+        require_positive(wheelbase=wheelbase, lookahead=lookahead, speed_scale=speed_scale, grip=grip,
+                         max_steering=max_steering)
         self.waypoints = waypoints
         self.wheelbase = wheelbase
         self.lookahead = lookahead
