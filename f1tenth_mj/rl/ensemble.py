@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -101,23 +102,43 @@ def member_axis(key: str, value: torch.Tensor) -> int | None:
     return 1 if "qvalue_network_params" in key else 0
 
 
+def _cut(value: torch.Tensor, member: int, axis: int | None) -> torch.Tensor:
+    return value.clone() if axis is None else value.select(axis, member).clone()
+
+
+def _join(values: Sequence[torch.Tensor], axis: int | None) -> torch.Tensor:
+    return values[0] if axis is None else torch.stack(list(values), dim=axis)
+
+
 def member_loss_state(state: dict[str, torch.Tensor], member: int) -> dict[str, torch.Tensor]:
     """One member's part of a population TD3Loss state_dict."""
-    out = {}
-    for key, value in state.items():
-        axis = member_axis(key, value)
-        out[key] = value.clone() if axis is None else value.select(axis, member).clone()
-    return out
+    return {key: _cut(value, member, member_axis(key, value)) for key, value in state.items()}
 
 
 def stack_loss_states(states: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     """The population TD3Loss state_dict of member states cut by member_loss_state, in member order."""
+    return {key: _join([s[key] for s in states], member_axis(key, value)) for key, value in states[0].items()}
+
+
+def member_optimizer_state(state: dict[str, Any], member: int, axis: int) -> dict[str, Any]:
+    """One member's part of the state_dict of an optimizer over population parameters whose member axis is `axis`
+    (its step counters are shared)."""
+    return {
+        "state": {i: {k: _cut(v, member, axis if v.dim() else None) for k, v in s.items()} for i, s in state["state"].items()},
+        "param_groups": state["param_groups"],
+    }
+
+
+def stack_optimizer_states(states: Sequence[dict[str, Any]], axis: int) -> dict[str, Any]:
+    """The population optimizer state_dict of member states cut by member_optimizer_state, in member order."""
     first = states[0]
-    out = {}
-    for key, value in first.items():
-        axis = member_axis(key, value)
-        out[key] = value if axis is None else torch.stack([s[key] for s in states], dim=axis)
-    return out
+    return {
+        "state": {
+            i: {k: _join([s["state"][i][k] for s in states], axis if v.dim() else None) for k, v in entry.items()}
+            for i, entry in first["state"].items()
+        },
+        "param_groups": first["param_groups"],
+    }
 
 
 def member_actor_state(loss, member: int, single_actor: nn.Module) -> dict[str, torch.Tensor]:

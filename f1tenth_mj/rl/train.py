@@ -30,7 +30,13 @@ from tensordict import TensorDictBase
 
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
-from f1tenth_mj.rl.ensemble import member_actor_state, member_loss_state, stack_loss_states
+from f1tenth_mj.rl.ensemble import (
+    member_actor_state,
+    member_loss_state,
+    member_optimizer_state,
+    stack_loss_states,
+    stack_optimizer_states,
+)
 from f1tenth_mj.rl.exploration import ExplorationNoise
 from f1tenth_mj.rl.factories import (
     BUFFER_KEYS,
@@ -111,24 +117,6 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     actor_optim.step()
     target_updater.step()
     return critic_loss.detach(), actor_loss.detach()
-
-
-def _optimizer_member_state(optim: torch.optim.Optimizer, member: int, axis: int) -> dict[str, Any]:
-    state = optim.state_dict()
-    sliced = {
-        i: {k: (v.select(axis, member).clone() if v.dim() > 0 else v.clone()) for k, v in s.items()}
-        for i, s in state["state"].items()
-    }
-    return {"state": sliced, "param_groups": state["param_groups"]}
-
-
-def _stack_optimizer_states(states: Sequence[dict[str, Any]], axis: int) -> dict[str, Any]:
-    first = states[0]
-    stacked = {
-        i: {k: (torch.stack([s["state"][i][k] for s in states], axis) if v.dim() > 0 else v) for k, v in entry.items()}
-        for i, entry in first["state"].items()
-    }
-    return {"state": stacked, "param_groups": first["param_groups"]}
 
 
 def _resume_step(run_dirs: Sequence[Path], resume: bool) -> int | None:
@@ -215,8 +203,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             noise.load_member_state(k, state["noise"])
             env.restore(k, state["episode"])
         loss.load_state_dict(stack_loss_states([s["loss"] for s in states]))
-        actor_optim.load_state_dict(_stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
-        critic_optim.load_state_dict(_stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
+        actor_optim.load_state_dict(stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
+        critic_optim.load_state_dict(stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
         buffer.set_generator_state(states[0]["replay_rng"])
         torch.set_rng_state(states[0]["torch_rng"])
         td = env.current()
@@ -235,7 +223,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     running_length = np.array([len(env.episode_actions[k]) for k in range(members)])
 
     def save():
-        loss_state = loss.state_dict()
+        loss_state, actor_optim_state, critic_optim_state = loss.state_dict(), actor_optim.state_dict(), critic_optim.state_dict()
         for k, run_dir in enumerate(run_dirs):
             episode = env.member_state(k)
             episode["return"] = float(running_return[k])
@@ -246,8 +234,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 "population": {"runs": [str(d) for d in run_dirs], "member": k},
                 "loss": member_loss_state(loss_state, k),
                 "actor": member_actor_state(loss, k, single_actor),
-                "actor_optim": _optimizer_member_state(actor_optim, k, axis=0),
-                "critic_optim": _optimizer_member_state(critic_optim, k, axis=1),
+                "actor_optim": member_optimizer_state(actor_optim_state, k, axis=0),
+                "critic_optim": member_optimizer_state(critic_optim_state, k, axis=1),
                 "torch_rng": torch.get_rng_state(),
                 "replay_rng": buffer.generator_state(),
                 "noise": noise.member_state(k),
