@@ -193,12 +193,8 @@ def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
 
 def train_runs(protocol: Protocol, group: tuple[Run, ...], resume: bool, until: int) -> list[dict]:
     """Trains runs together as one population to step `until`, each in its folder `run.key` of the working
-    directory (a results folder); their summaries in order."""
-    if not resume:
-        # Stopped before a first checkpoint: their logs describe steps that no checkpoint holds.
-        for run in group:
-            for name in ("episodes.csv", "updates.csv"):
-                (Path(run.key) / name).unlink(missing_ok=True)
+    directory (a results folder); their summaries in order. A run stopped before its first checkpoint starts
+    afresh (checkpoint.prepare_run_dir empties its logs)."""
     configs = [run_config(protocol, run, until) for run in group]
     return train_population(configs, [Path(run.key) for run in group], resume=resume)
 

@@ -31,14 +31,15 @@ from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 
 FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
-_STEP_FILE = "step_*.pt"
 
 
 def find_runs(folder: Path) -> list[Path]:
     """The training run folders (those with a config.json and checkpoints) at or below `folder`, sorted."""
     folder = Path(folder)
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
+
     candidates = [folder] if (folder / "config.json").is_file() else [p.parent for p in folder.rglob("config.json")]
-    runs = sorted(p for p in candidates if any((p / "checkpoints").glob(_STEP_FILE)))
+    runs = sorted(p for p in candidates if checkpoint.checkpoint_steps(p))
     if not runs:
         raise ValueError(f"no training run with checkpoints (config.json + checkpoints/step_N.pt) in {folder}")
     return runs
