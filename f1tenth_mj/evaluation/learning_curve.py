@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -29,6 +30,7 @@ import tasks  # noqa: E402
 from f1tenth_mj.evaluation.paper_agents import run_laps, summary  # noqa: E402
 from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
+from f1tenth_mj.plots import legend_below  # noqa: E402
 
 FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
 
@@ -97,12 +99,17 @@ def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed
     return rows
 
 
+def variant_of(run: str) -> str:
+    """The variant a run belongs to: the folder above its task folder (OUT/<task>/seed_<seed>)."""
+    return Path(run).parents[1].name
+
+
 def final_table(rows: Sequence[dict[str, str]]) -> str:
     """Markdown: each variant (the folder above a run's task folder) and task at its runs' last common step,
     completion and lap time as the mean over seeds with their range."""
     groups: dict[tuple[str, str], dict[str, list[dict[str, str]]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        groups[(Path(r["run"]).parents[1].name, r["task"])][r["run"]].append(r)
+        groups[(variant_of(r["run"]), r["task"])][r["run"]].append(r)
     lines = ["| variant | task | steps | seeds | laps per seed | % complete (mean, range) | lap time s (mean, range) |",
              "|---|---|---|---|---|---|---|"]
     for (variant, task), runs in sorted(groups.items()):
@@ -118,24 +125,29 @@ def final_table(rows: Sequence[dict[str, str]]) -> str:
 
 
 def plot_curves(rows: Sequence[dict[str, str]], path: Path, title: str = "Benchmark 2 (obstacles)") -> None:
-    """Completion rate and lap time vs training steps, one line per task (mean over seeds), range over seeds shaded."""
-    by_task: dict[str, dict[int, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
+    """Completion rate and lap time vs training steps, one line per variant and task (mean over seeds), the range
+    over seeds shaded; the variant is named only where the rows hold several."""
+    by_line: dict[tuple[str, str], dict[int, list[tuple[float, float]]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         laptime = float(r["mean_laptime_s"]) if r["mean_laptime_s"] not in ("", "None") else np.nan
-        by_task[r["task"]][int(r["step"])].append((100 * float(r["completion_rate"]), laptime))
+        by_line[(variant_of(r["run"]), r["task"])][int(r["step"])].append((100 * float(r["completion_rate"]), laptime))
+    several = len({variant for variant, _ in by_line}) > 1
     fig, (ax_c, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
-    for task, points in sorted(by_task.items()):
+    for (variant, task), points in sorted(by_line.items()):
         steps = sorted(points)
         values = [np.array(points[s]) for s in steps]
         for ax, column in ((ax_c, 0), (ax_t, 1)):
             mean = [np.nanmean(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
             low = [np.nanmin(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
             high = [np.nanmax(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
-            (line,) = ax.plot(steps, mean, marker="o", label=row_name(task))
+            label = f"{variant}: {row_name(task)}" if several else row_name(task)
+            (line,) = ax.plot(steps, mean, marker="o", label=label)
             ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
     ax_c.set(xlabel="training steps", ylabel="laps completed (%)", ylim=(0, 100), title=title)
     ax_t.set(xlabel="training steps", ylabel="mean lap time of completed laps (s)", title="lap time")
-    ax_c.legend(fontsize=8)
+    for ax in (ax_c, ax_t):
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
+    legend_below(ax_c, columns=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
