@@ -89,9 +89,12 @@ class BatchState:
 
     def car(self, i: int) -> SimState:
         """The SimState of car i."""
-        fields = {f.name: getattr(self, f.name)[i] for f in dataclasses.fields(self)}
+        fields = {name: getattr(self, name)[i] for name in _BATCH_FIELDS}
         scalars = {k: v.item() for k, v in fields.items() if isinstance(v, np.generic)}
         return SimState(**{**fields, **scalars, "pose": self.pose[i].copy(), "ranges": self.ranges[i].copy()})
+
+
+_BATCH_FIELDS = tuple(f.name for f in dataclasses.fields(BatchState))
 
 
 class BatchedKinematic:
@@ -309,16 +312,20 @@ class KinematicSim(Simulator):
     def __init__(self, track, params: VehicleParams | None = None, config: SimConfig | None = None):
         super().__init__(track, params, config)
         self.batch = BatchedKinematic(track, 1, self.params, self.config)
+        # Read several times per decision by planner, observation and reward: built once per step, as MujocoSim's.
+        self._state = self.batch.state.car(0)
 
     def reset(self, pose=None, obstacles=None) -> SimState:
         """Place the car at pose (default the track's start pose) at rest, with obstacles ((K, 3) x, y, yaw of square centres, or None)."""
-        return self.batch.reset(pose, obstacles).car(0)
+        self._state = self.batch.reset(pose, obstacles).car(0)
+        return self._state
 
     def step(self, speed_ref: float, steering_ref: float, n_steps: int = 1) -> SimState:
         """Apply the references for n_steps control steps (stopping early on a crash or failure), then scan."""
-        return self.batch.step(speed_ref, steering_ref, n_steps).car(0)
+        self._state = self.batch.step(speed_ref, steering_ref, n_steps).car(0)
+        return self._state
 
     @property
     def state(self) -> SimState:
         """The state after the last reset or step."""
-        return self.batch.state.car(0)
+        return self._state
