@@ -8,6 +8,7 @@ saved summary, benchmarks in the order of ROWS; a benchmark adds rows by adding 
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 from pathlib import Path
@@ -43,6 +44,8 @@ ROWS: dict[str, tuple[Row, ...]] = {
         Row("training loop, one agent", "MuJoCo car, TD3 (TorchRL)", "train_mujoco_steps_per_s", "env steps"),
         Row("training loop, population", "{population} agents in one process, kinematic", "population_agent_steps_per_s",
             "agent steps"),
+        Row("training loop, protocol", "{protocol_runs} kinematic runs, {protocol_workers} worker processes",
+            "protocol_agent_steps_per_s", "agent steps"),
         Row("TD3 update", "one agent, TorchRL TD3Loss", "updates_per_s", "updates"),
         Row("TD3 update", "population of {population}, one TD3Loss call", "population_updates_per_s", "agent updates"),
         Row("TD3 update", "one agent, plain PyTorch (the floor)", "plain_updates_per_s", "updates"),
@@ -94,7 +97,7 @@ def speed_table(summaries: list[dict]) -> str:
         loads = summary.get("loads", {})
         for row in ROWS[name]:
             load = loads.get(row.key)
-            lines.append(f"| {row.what} | {row.setting.format_map(summary)} | {_figure(summary.get(row.key))} | "
+            lines.append(f"| {row.what} | {row.setting.format_map(collections.defaultdict(lambda: '?', summary))} | {_figure(summary.get(row.key))} | "
                          f"{_figure(summary.get(f'{row.key}_cpu'))} | {row.unit} | "
                          f"{'-' if load is None else f'{load:.2f}'} |")
         runs.append(f"{name}: `{summary.get('command', '?')}` on `{summary.get('track', '?')}`, "

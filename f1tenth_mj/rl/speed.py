@@ -6,15 +6,20 @@ targets, fused Adam) written in plain PyTorch with nn.Linear, without TorchRL's 
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import tempfile
 import time
+import queue
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDict
 from torch import nn
+
+import tasks
 
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
 from f1tenth_mj.rl.factories import make_optimizers, make_population_loss
@@ -30,23 +35,72 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - wall, time.process_time() - cpu
 
 
-def training_speed(simulator: str, track: str, members: int, steps: int, warmup: int = 100) -> dict[str, float]:
-    """Agent steps per second (wall and CPU) of `members` agents trained together for `steps` steps each."""
-    configs = [
+def _configs(simulator: str, track: str, members: Sequence[tuple[str, int]], steps: int, warmup: int) -> list[TrainConfig]:
+    """Training configs of members given as (task, seed), with no checkpoint inside the measurement."""
+    return [
         TrainConfig(
-            env=EnvConfig(task="cth_mincurve", track=track, simulator=simulator, seed=seed),
+            env=EnvConfig(task=task, track=track, simulator=simulator, seed=seed),
             collector=CollectorConfig(steps=steps, warmup_steps=warmup),
             logging=LoggingConfig(checkpoint_every=10 * steps, progress_bar=False),
         )
-        for seed in range(members)
+        for task, seed in members
     ]
+
+
+def _warm_up(config: TrainConfig, folder: Path) -> None:
+    """A two-step run that pays the one-off costs (track planning, imports) outside a measurement."""
+    train_population([TrainConfig(env=config.env, collector=CollectorConfig(steps=2, warmup_steps=1),
+                                  logging=config.logging)], [folder])  # fmt: skip
+
+
+def training_speed(simulator: str, track: str, members: int, steps: int, warmup: int = 100) -> dict[str, float]:
+    """Agent steps per second (wall and CPU) of `members` agents trained together for `steps` steps each."""
+    configs = _configs(simulator, track, [("cth_mincurve", seed) for seed in range(members)], steps, warmup)
     with tempfile.TemporaryDirectory() as tmp:
         dirs = [Path(tmp) / f"member_{k}" for k in range(members)]
-        # A first short run pays the one-off costs (track planning, imports) outside the measurement.
-        train_population([TrainConfig(env=configs[0].env, collector=CollectorConfig(steps=2, warmup_steps=1),
-                                      logging=configs[0].logging)], [Path(tmp) / "warm"])  # fmt: skip
+        _warm_up(configs[0], Path(tmp) / "warm")
         wall, cpu = _timed(lambda: train_population(configs, dirs))
     return {"wall": members * steps / wall, "cpu": members * steps / cpu}
+
+
+def _protocol_worker(configs: list[TrainConfig], barrier, results) -> None:
+    """One worker of protocol_speed: warm up, wait for the others, train its population, report (start, end)."""
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        _warm_up(configs[0], Path(tmp) / "warm")
+        barrier.wait()
+        start = time.time()
+        train_population(configs, [Path(tmp) / f"member_{k}" for k in range(len(configs))])
+        results.put((start, time.time()))
+
+
+def protocol_speed(track: str, seeds: int, workers: int, steps: int, warmup: int = 100) -> dict[str, float]:
+    """Agent steps per second of the protocol's kinematic runs (every task x `seeds` seeds) trained as
+    `reproduce.py` trains them: one population per worker process, the workers at once."""
+    members = [(task, seed) for task in tasks.ALL_TASKS for seed in range(seeds)]
+    configs = _configs("kinematic", track, members, steps, warmup)
+    parts = [configs[i::workers] for i in range(min(workers, len(configs)))]
+    context = multiprocessing.get_context("spawn")
+    barrier, results = context.Barrier(len(parts)), context.Queue()
+    processes = [context.Process(target=_protocol_worker, args=(part, barrier, results)) for part in parts]
+    for process in processes:
+        process.start()
+    spans = []
+    try:
+        while len(spans) < len(processes):
+            try:
+                spans.append(results.get(timeout=1.0))
+            except queue.Empty:
+                failed = [p.exitcode for p in processes if p.exitcode not in (None, 0)]
+                if failed:  # the others would wait at the barrier for ever
+                    raise RuntimeError(f"a protocol speed worker failed (exit code {failed[0]})") from None
+    finally:
+        for process in processes:
+            if len(spans) < len(processes):
+                process.terminate()
+            process.join()
+    wall = max(end for _, end in spans) - min(start for start, _ in spans)
+    return {"wall": len(configs) * steps / wall, "members": len(configs), "workers": len(parts)}
 
 
 def _batch(members: int, batch_size: int) -> TensorDict:
@@ -133,7 +187,11 @@ def plain_update_ms(repeats: int = 200) -> float:
     return 1e3 * cpu / repeats
 
 
-def training_benchmark(track: str, steps: int, population: int) -> dict[str, Any]:
+PROTOCOL_STEPS = 100_000
+"""Steps per run of the paper's protocol: what protocol_kinematic_minutes is estimated for."""
+
+
+def training_benchmark(track: str, steps: int, population: int, protocol_seeds: int = 3, workers: int = 2) -> dict[str, Any]:
     """Every figure of scripts/bench_train.py (speed_table's "training" rows), each with the load it ran under."""
     torch.set_num_threads(1)
     out: dict[str, Any] = {"benchmark": "training", "track": track, "steps_per_run": steps, "population": population}
@@ -146,6 +204,11 @@ def training_benchmark(track: str, steps: int, population: int) -> dict[str, Any
     measure("train_kinematic_steps_per_s", training_speed("kinematic", track, 1, steps))
     measure("train_mujoco_steps_per_s", training_speed("mujoco", track, 1, steps))
     measure("population_agent_steps_per_s", training_speed("kinematic", track, population, steps))
+    protocol = protocol_speed(track, protocol_seeds, workers, steps)
+    out["protocol_agent_steps_per_s"] = round(protocol["wall"], 1)
+    out["protocol_runs"], out["protocol_workers"] = protocol["members"], protocol["workers"]
+    out["protocol_kinematic_minutes"] = round(protocol["members"] * PROTOCOL_STEPS / protocol["wall"] / 60, 1)
+    loads["protocol_agent_steps_per_s"] = round(os.getloadavg()[0], 2)
     out["update_ms"] = round(update_ms(1), 3)
     out["population_update_ms"] = round(update_ms(population), 3)
     out["plain_update_ms"] = round(plain_update_ms(), 3)
