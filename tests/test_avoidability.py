@@ -1,0 +1,53 @@
+"""The sight test of obstacles: what the range finder sees ahead, what a swerve needs, which side clears a square."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from f1tenth_mj.envs import load_course
+from f1tenth_mj.evaluation.avoidability import Sight, clearing_shift, swerve_travel
+from f1tenth_mj.sim.base import SimConfig
+from f1tenth_mj.vehicle import VehicleParams
+
+CAR = VehicleParams()
+
+
+def _square_on_line(course, s):
+    line = course.mincurve.line
+    x, y = line.point_at(s)
+    return np.array([x, y, float(line.heading_at(s))])
+
+
+def test_a_swerve_needs_more_room_when_faster_wider_or_steered_slowly():
+    travel = lambda speed, shift, params=CAR: swerve_travel(params, 0.01, speed, shift)  # noqa: E731
+    assert travel(5.0, 0.0) == 0.0
+    assert 0 < travel(3.0, 0.4) < travel(7.0, 0.4)
+    assert travel(5.0, 0.2) < travel(5.0, 0.6)
+    assert travel(5.0, 0.4, dataclasses.replace(CAR, max_steering_rate=0.05)) > 4 * travel(5.0, 0.4)
+    assert travel(5.0, 0.4, dataclasses.replace(CAR, max_steering=1e-4)) == math.inf
+    # Within the tyres' grip, a fast swerve needs several times the kinematic model's room.
+    assert swerve_travel(CAR, 0.01, 7.0, 0.4, grip=True) > 2 * travel(7.0, 0.4)
+
+
+def test_one_beam_straight_ahead_sees_a_square_on_the_line_within_its_range_and_more_beams_no_later():
+    course = load_course("oval_small")
+    s = 0.5 * course.mincurve.line.length
+    square = _square_on_line(course, s)
+    single = Sight(course, CAR, SimConfig(num_beams=1)).distance(square, behind=0.6)[0]
+    assert 0.6 < single <= 4.0 + 0.3 + 0.05  # the beam reaches the near face from at most its range
+    assert Sight(course, CAR, SimConfig()).distance(square, behind=0.6)[0] >= single - 0.05
+
+
+def test_a_square_on_the_line_needs_a_shift_of_about_its_half_side_and_the_car_half_width():
+    course = load_course("oval_small")
+    s = 0.5 * course.mincurve.line.length
+    square = _square_on_line(course, s)
+    assert clearing_shift(course, square, 0.6, CAR.width) == pytest.approx(0.3 + CAR.width / 2, abs=0.05)
+    # Moved off the line by more than the car needs, it asks for no shift at all.
+    normal = course.mincurve.line.normals[int(np.argmin(np.abs(course.mincurve.line.s - s)))]
+    beside = square + np.r_[0.5 * normal, 0.0]
+    half_width = min(course.track.width_at(s))
+    if 0.5 + 0.3 < half_width:  # the square still lies inside the track
+        assert clearing_shift(course, beside, 0.6, CAR.width) == 0.0
