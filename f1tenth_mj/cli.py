@@ -28,6 +28,7 @@ COMMANDS = {
     "bench-train": "bench_train.py",
     "learning-curve": "learning_curve.py",
     "paper-agents": "paper_agents.py",
+    "avoidability": "avoidability.py",
 }
 """Command name: script file in scripts/."""
 

@@ -2,7 +2,8 @@
 
 import csv
 
-from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_table, find_runs, plot_curves
+from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_rows, final_table, find_runs, plot_curves
+from f1tenth_mj.evaluation.paper_agents import versus_authors
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, TrainConfig
 from f1tenth_mj.rl.train import train_population
 
@@ -31,3 +32,27 @@ def test_checkpoints_are_raced_once_and_tabled_per_variant(tmp_path):
     assert "| variant | cth_mincurve | 60 | 2 | 2 |" in table
     plot_curves(again, out / "curves.png")
     assert (out / "curves.png").stat().st_size > 0
+
+
+def test_a_variant_is_tabled_beside_the_published_agent_of_its_reward_signal(tmp_path):
+    run = tmp_path / "ours" / "cth_mincurve"
+    rows = []
+    for seed, rate in ((0, 0.9), (1, 0.7)):
+        folder = run / f"seed_{seed}"
+        folder.mkdir(parents=True)
+        TrainConfig(env=EnvConfig(task="cth_mincurve", simulator="kinematic", seed=seed, preset="paper_code")).save(
+            folder / "config.json")
+        for step, scale in ((50, 0.5), (100, 1.0)):  # the last common step is the one tabled
+            rows.append({"run": str(folder), "task": "cth_mincurve", "seed": str(seed), "simulator": "kinematic",
+                         "step": str(step), "laps": "10", "completion_rate": str(rate * scale), "mean_laptime_s": "9.0"})
+    (final,) = final_rows(rows)
+    assert (final["variant"], final["step"], final["seeds"], final["preset"]) == ("ours", 100, 2, "paper_code")
+    assert (final["completion"], final["completion_min"], final["completion_max"]) == (80.0, 70.0, 90.0)
+    fidelity = [{"agent": "ModRefCth", "preset": "paper_code", "simulator": "kinematic",
+                 "obstacles": {"completion": 95.0, "lap_time": 8.7}},
+                {"agent": "ModRefCth", "preset": "testbed", "simulator": "kinematic",
+                 "obstacles": {"completion": 3.0, "lap_time": 7.0}}]
+    authors = {"ModRefCth": {"completion": 96.2, "lap_time": 8.70, "paper_completion": 94.3, "paper_lap_time": 8.8}}
+    table = versus_authors([final], fidelity, authors)
+    assert ("| ModRefCth (cth_mincurve) | ours, 100, 2 x 10 | 80.0% (70.0-90.0) / 9.00 s | 95.0% / 8.70 s | "
+            "96.2% / 8.70 s | 94.3% / 8.8 s |") in table

@@ -46,6 +46,8 @@ def test_the_authors_files_are_read():
     results = paper_agents.authors_results(AGENTS_DIR)
     assert set(paper_agents.AGENTS) <= set(results)
     assert results["ModRefCth"]["completion"] == pytest.approx(96.2)
+    assert (results["ModRefCth"]["paper_completion"], results["ModRefCth"]["paper_lap_time"]) == (94.3, 8.8)
+    assert "paper_completion" not in results["pure pursuit alone"]  # the paper's table has no such row
     reference = paper_agents.authors_reference(AGENTS_DIR, PORTO)
     # Their origin is 0.425 m above ours: their start (0, 0) is ours (0, -0.425).
     assert reference.start == pytest.approx((0.0, -0.425, 0.0), abs=1e-5)

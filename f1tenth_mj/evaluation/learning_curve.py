@@ -31,6 +31,7 @@ from f1tenth_mj.evaluation.paper_agents import run_laps, summary  # noqa: E402
 from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 from f1tenth_mj.plots import legend_below  # noqa: E402
+from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
 
 FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
 
@@ -104,23 +105,41 @@ def variant_of(run: str) -> str:
     return Path(run).parents[1].name
 
 
-def final_table(rows: Sequence[dict[str, str]]) -> str:
-    """Markdown: each variant (the folder above a run's task folder) and task at its runs' last common step,
-    completion and lap time as the mean over seeds with their range."""
+def final_rows(rows: Sequence[dict[str, str]]) -> list[dict]:
+    """Each variant (the folder above a run's task folder) and task at its runs' last common step: completion (%)
+    as the mean over seeds with its range, the mean lap time, and the preset and simulator its runs trained in."""
     groups: dict[tuple[str, str], dict[str, list[dict[str, str]]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         groups[(variant_of(r["run"]), r["task"])][r["run"]].append(r)
-    lines = ["| variant | task | steps | seeds | laps per seed | % complete (mean, range) | lap time s (mean, range) |",
-             "|---|---|---|---|---|---|---|"]
+    finals = []
     for (variant, task), runs in sorted(groups.items()):
         step = min(max(int(r["step"]) for r in run_rows) for run_rows in runs.values())
         last = [next(r for r in run_rows if int(r["step"]) == step) for run_rows in runs.values()
                 if any(int(r["step"]) == step for r in run_rows)]
         completion = np.array([100 * float(r["completion_rate"]) for r in last])
         times = np.array([float(r["mean_laptime_s"]) for r in last if r["mean_laptime_s"] not in ("", "None")])
-        time_text = f"{times.mean():.2f} ({times.min():.2f}-{times.max():.2f})" if len(times) else "-"
-        lines.append(f"| {variant} | {task} | {step} | {len(last)} | {last[0]['laps']} | "
-                     f"{completion.mean():.1f} ({completion.min():.1f}-{completion.max():.1f}) | {time_text} |")
+        config = Path(last[0]["run"]) / "config.json"
+        env = json.loads(config.read_text())["env"] if config.is_file() else {}
+        finals.append(dict(
+            variant=variant, task=task, step=step, seeds=len(last), laps=int(last[0]["laps"]),
+            completion=float(completion.mean()), completion_min=float(completion.min()),
+            completion_max=float(completion.max()),
+            lap_time=float(times.mean()) if len(times) else None,
+            lap_time_min=float(times.min()) if len(times) else None,
+            lap_time_max=float(times.max()) if len(times) else None,
+            preset=env.get("preset", DEFAULT_PRESET), simulator=last[0]["simulator"],
+        ))  # fmt: skip
+    return finals
+
+
+def final_table(rows: Sequence[dict[str, str]]) -> str:
+    """Markdown of final_rows: completion and lap time, the mean over seeds with their range."""
+    lines = ["| variant | task | steps | seeds | laps per seed | % complete (mean, range) | lap time s (mean, range) |",
+             "|---|---|---|---|---|---|---|"]
+    for f in final_rows(rows):
+        time_text = "-" if f["lap_time"] is None else f"{f['lap_time']:.2f} ({f['lap_time_min']:.2f}-{f['lap_time_max']:.2f})"
+        lines.append(f"| {f['variant']} | {f['task']} | {f['step']} | {f['seeds']} | {f['laps']} | "
+                     f"{f['completion']:.1f} ({f['completion_min']:.1f}-{f['completion_max']:.1f}) | {time_text} |")
     return "\n".join(lines) + "\n"
 
 

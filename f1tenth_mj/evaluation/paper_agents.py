@@ -120,11 +120,13 @@ def authors_results(agents_dir: Path) -> dict[str, dict[str, float]]:
     text = (Path(agents_dir) / "README.md").read_text()
     cell = r"\s*([\d.]+)%\s*/\s*([\d.]+)\s*s\s*"
     results = {}
-    for match in re.finditer(rf"^\|\s*(pure pursuit alone|\w+)\s*\|{cell}\|{cell}\|", text, flags=re.M):
+    for match in re.finditer(rf"^\|\s*(pure pursuit alone|\w+)\s*\|{cell}\|{cell}\|(?:{cell}\|)?", text, flags=re.M):
         name, *numbers = match.groups()
-        completion, lap_time, completion_free, lap_time_free = (float(v) for v in numbers)
+        completion, lap_time, completion_free, lap_time_free = (float(v) for v in numbers[:4])
         results[name] = dict(completion=completion, lap_time=lap_time,
                              completion_free=completion_free, lap_time_free=lap_time_free)
+        if numbers[4] is not None:  # the paper's table, where it has the agent
+            results[name].update(paper_completion=float(numbers[4]), paper_lap_time=float(numbers[5]))
     return results
 
 
@@ -248,6 +250,38 @@ def table(rows: list[dict], authors: dict[str, dict[str, float]]) -> str:
         theirs_free = f"{ref['completion_free']:.0f}% / {ref['lap_time_free']:.2f} s" if ref else "-"
         lines.append(f"| {row['agent']} | {row['preset']} | {row['simulator']} | {cell(row.get('obstacles'))} | "
                      f"{theirs} | {cell(row.get('free'))} | {theirs_free} |")
+    return "\n".join(lines) + "\n"
+
+
+def _result(completion: float | None, lap_time: float | None, digits: int = 2) -> str:
+    """A table cell "completion % / lap time s" ("-" for what is missing)."""
+    if completion is None:
+        return "-"
+    time = "-" if lap_time is None or not np.isfinite(lap_time) else f"{lap_time:.{digits}f} s"
+    return f"{completion:.1f}% / {time}"
+
+
+def versus_authors(finals: list[dict], fidelity: list[dict], authors: dict[str, dict[str, float]]) -> str:
+    """Markdown: our trained agents (learning_curve.final_rows: each variant and task at its last step over its
+    seeds) beside the published agent of the same reward signal in the same preset and simulator (fidelity rows of
+    `evaluate`), in the authors' simulator and in the paper's table (completion %, lap time s with obstacles)."""
+    lines = ["| reward signal | ours: variant, steps, seeds x laps | ours: % complete (range) / lap time | "
+             "published agent here | published agent, authors' simulator | paper's table |",
+             "|---|---|---|---|---|---|"]
+    by_task = {task: agent for agent, task in AGENTS.items()}
+    for final in finals:
+        agent = by_task.get(final["task"])
+        here = next((row["obstacles"] for row in fidelity if row["agent"] == agent and row["preset"] == final["preset"]
+                     and row["simulator"] == final["simulator"] and "obstacles" in row), {})
+        ref = authors.get(agent, {})
+        spread = f"% ({final['completion_min']:.1f}-{final['completion_max']:.1f}) /"
+        ours = _result(final["completion"], final["lap_time"]).replace("% /", spread, 1)
+        lines.append(
+            f"| {agent or '-'} ({final['task']}) | {final['variant']}, {final['step']}, {final['seeds']} x {final['laps']} | "
+            f"{ours} | "
+            f"{_result(here.get('completion'), here.get('lap_time'))} | "
+            f"{_result(ref.get('completion'), ref.get('lap_time'))} | "
+            f"{_result(ref.get('paper_completion'), ref.get('paper_lap_time'), digits=1)} |")
     return "\n".join(lines) + "\n"
 
 
