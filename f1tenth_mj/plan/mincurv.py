@@ -41,8 +41,11 @@ _DIRECTION_BLUR = 1.5
 # of the race-track maps the directions cross beyond the inner edge.
 _CROSSING_FRACTION = 0.8
 # Offsets stop at this fraction of the distance to where neighbouring directions cross.
-_SAFETY = 0.01
-# Extra margin (m) kept inside the bounds, so that resampling between stations cannot break the margin.
+_SAFETY = 0.002
+# Extra margin (m) kept inside the bounds, so that resampling between stations seldom breaks the margin (where it
+# does, within_margin pulls the line back): every millimetre of it costs about 0.01 % of the lap.
+_PULL_EXTRA = 0.002
+# Pulled back this much (m) beyond the margin, so that a pull need not be repeated.
 _SAMPLES = 3
 # Points per segment, besides the station, at which the line is checked against the track.
 _REMEASURE_TRIES = 5
@@ -258,7 +261,7 @@ class _Offsets:
 
     def line(self, alpha: np.ndarray, spacing: float) -> ClosedLine:
         """The line through the offset stations, resampled at spacing, kept within the margin."""
-        return _within_margin(self.track, ClosedLine(self.spline(alpha).p, spacing=spacing), self.half)
+        return within_margin(self.track, ClosedLine(self.spline(alpha).p, spacing=spacing), self.half)
 
     def lap_time(self, alpha: np.ndarray, limits: SpeedLimits) -> float:
         """TOPPRA lap time (s) along the line through the offset stations."""
@@ -305,19 +308,22 @@ class _Offsets:
         return alpha
 
 
-def _within_margin(track, line: ClosedLine, half_width: float, tries: int = 3) -> ClosedLine:
-    """The line with any stretch closer than half_width to an edge pulled smoothly back across the center line."""
+def within_margin(track, line: ClosedLine, half_width: float, reach: float = 1.0, tries: int = 5) -> ClosedLine:
+    """The line with any stretch closer than half_width to an edge pulled smoothly back, each pull spread over
+    `reach` metres either side; a ValueError naming where if `tries` rounds of pulls do not free it."""
+    if not (np.isfinite(reach) and reach > 0):
+        raise ValueError(f"reach must be a positive number of metres, got {reach!r}")
     for _ in range(tries):
         left_over, right_over = _overshoot(track, line.xy, half_width)
         if not (np.any(left_over > 0) or np.any(right_over > 0)):
             return line
-        # Widen each correction (plus a little) and blur it, so that the pulled line stays smooth.
-        width = max(int(round(1.0 / (line.length / len(line)))), 1)
-        shift = sum(sign * gaussian_filter1d(maximum_filter1d(over + 0.5 * _SAFETY * (over > 0), 2 * width + 1,
+        # Widen each correction (plus a little) and blur it, so that the pulled line stays smooth. It moves
+        # along the line's own normals: the center line's turn abruptly inside tight corners.
+        width = max(int(round(reach / (line.length / len(line)))), 1)
+        shift = sum(sign * gaussian_filter1d(maximum_filter1d(over + _PULL_EXTRA * (over > 0), 2 * width + 1,
                                                               mode="wrap"), width / 3, mode="wrap")
                     for sign, over in ((-1.0, left_over), (1.0, right_over)))
-        heading = track.centerline.heading_at(track.centerline.project(line.xy).s)
-        line = ClosedLine(line.xy + shift[:, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1))
+        line = ClosedLine(line.xy + shift[:, None] * line.normals)
     over = np.maximum(*_overshoot(track, line.xy, half_width))
     worst = int(np.argmax(over))
     at = track.centerline.project(line.xy[worst]).s
