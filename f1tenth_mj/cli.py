@@ -26,6 +26,7 @@ COMMANDS = {
     "sim2real": "sim2real.py",
     "make-tracks": "make_tracks.py",
     "bench-train": "bench_train.py",
+    "bench-raceline": "bench_raceline.py",
     "learning-curve": "learning_curve.py",
     "paper-agents": "paper_agents.py",
 }

@@ -58,7 +58,10 @@ def test_writes_the_racing_line_and_its_summary(tmp_path):
     assert 0 < summary["raceline_laptime_s"] < summary["centerline_laptime_s"]
     assert summary["max_abs_curvature"] == pytest.approx(np.abs(rows[:, 4]).max(), abs=1e-3)
     assert 0 < summary["plan_seconds"] < 60
-    assert summary["objective"] == "min_curvature" and summary["database_raceline_laptime_s"] is None
+    assert summary["objective"] == "min_curvature"
+    assert all(summary[key] is None for key in ("database_raceline_laptime_s", "database_min_clearance_m",
+                                                 "database_min_clearance_at_s_m",
+                                                 "database_raceline_laptime_at_clearance_s"))
     with Image.open(tmp_path / "raceline.png") as image:
         assert min(image.size) > 300
 
@@ -70,6 +73,9 @@ def test_a_database_map_by_name_with_the_lap_time_line_beats_the_databases_line(
     assert summary["track"] == "Spielberg" and summary["objective"] == "lap_time"
     assert summary["raceline_laptime_s"] < summary["database_raceline_laptime_s"]
     assert summary["min_clearance_m"] >= 0.255
+    # The database's line comes closer to the edges than ours may; held as far from them, it is slower still.
+    assert summary["database_min_clearance_m"] < 0.255 and 0 <= summary["database_min_clearance_at_s_m"] < 344
+    assert summary["database_raceline_laptime_s"] < summary["database_raceline_laptime_at_clearance_s"]
 
 
 @pytest.mark.parametrize("args, message", [

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from conftest import REAL_MAPS, SHARED_MAPS
-from f1tenth_mj.plan.mincurv import clearance, curvature_integral, lap_time_line, min_curvature_line
-from f1tenth_mj.plan.raceline import SAFETY_MARGIN, Raceline, centerline_plan, database_line, plan_raceline, timed
+from f1tenth_mj.plan.mincurv import clearance, curvature_integral, lap_time_line, min_curvature_line, within_margin
+from f1tenth_mj.plan.raceline import (DATABASE_PULL_REACH, SAFETY_MARGIN, Raceline, centerline_plan,
+                                      compare_with_database, database_line, plan_raceline, timed)
 from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.track import Track, load_track, read_centerline_csv
 from f1tenth_mj.vehicle import VehicleParams
@@ -119,6 +120,46 @@ def test_the_lap_time_line_beats_the_databases_own(shared_maps, name):
     database = timed(database_line(SHARED_MAPS / name / f"{name}_map.yaml", name), SpeedLimits.from_params(params))
     assert ours.lap_time < database.lap_time < curvature.lap_time
     assert clearance(track, ours.line.xy).min() >= params.width / 2 + SAFETY_MARGIN
+
+
+@pytest.mark.parametrize("name", ["hairpins", "long_circuit"])
+def test_the_line_keeps_its_clearance_to_the_millimetres(name):
+    # Every millimetre kept beyond the clearance costs about 0.01 % of a lap: the line uses the room it is given.
+    track, params = load_track(name), VehicleParams()
+    half = params.width / 2 + SAFETY_MARGIN
+    gap = clearance(track, plan_raceline(track, params, objective="lap_time").line.xy).min()
+    assert half <= gap < half + 0.006
+
+
+def test_a_line_held_in_a_wider_margin_stays_smooth():
+    # A line planned for a narrower car, pulled back to our clearance on a generated track with hairpins.
+    track, limits = load_track("hairpins"), SpeedLimits.from_params(VehicleParams())
+    narrow = min_curvature_line(track, vehicle_width=0.3)
+    held = within_margin(track, narrow, 0.255, reach=DATABASE_PULL_REACH, tries=30)
+    assert clearance(track, narrow.xy).min() < 0.2 and clearance(track, held.xy).min() >= 0.255
+    assert np.abs(held.curvature).max() < 1.1 * np.abs(narrow.curvature).max()
+    assert timed(held, limits).lap_time < 1.02 * timed(narrow, limits).lap_time
+    with pytest.raises(ValueError, match="reach must be a positive number of metres, got -1"):
+        within_margin(track, narrow, 0.255, reach=-1)
+
+
+@pytest.mark.parametrize("centerline", [False, True], ids=["map", "database_centerline"])
+def test_at_equal_clearance_the_lap_time_line_beats_the_databases_on_austin(shared_maps, centerline):
+    # Austin is where the database's line, as it is, laps faster than ours: it comes closer to the edges than our
+    # car may. Held as far from them as ours (smoothly, its curvature kept), it is slower; given its room, ours wins.
+    map_yaml, params = shared_maps / "Austin" / "Austin_map.yaml", VehicleParams()
+    csv = shared_maps / "Austin" / "Austin_centerline.csv" if centerline else None
+    track = load_track(map_yaml, centerline_csv=csv)
+    limits, width = SpeedLimits.from_params(params), params.width + 2 * SAFETY_MARGIN
+    database = database_line(map_yaml, "Austin")
+    compared = compare_with_database(track, database, limits, width)
+    ours = plan_raceline(track, params, objective="lap_time")
+    assert compared["database_min_clearance_m"] < width / 2 <= clearance(track, ours.line.xy).min()
+    assert ours.lap_time <= compared["database_raceline_laptime_at_clearance_s"]
+    held = within_margin(track, database, width / 2, reach=DATABASE_PULL_REACH, tries=30)
+    assert np.abs(held.curvature).max() < 1.1 * np.abs(database.curvature).max()
+    roomy = plan_raceline(track, params, vehicle_width=2 * compared["database_min_clearance_m"], objective="lap_time")
+    assert roomy.lap_time < compared["database_raceline_laptime_s"]
 
 
 def test_an_unknown_objective_is_refused():

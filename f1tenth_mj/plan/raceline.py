@@ -9,7 +9,7 @@ import numpy as np
 
 from f1tenth_mj.line import ClosedLine
 from f1tenth_mj.numeric_csv import read_number_table
-from f1tenth_mj.plan.mincurv import QP_SPACING, lap_time_line, min_curvature_line
+from f1tenth_mj.plan.mincurv import QP_SPACING, clearance, lap_time_line, min_curvature_line, within_margin
 from f1tenth_mj.plan.speed import SpeedLimits, lap_time, speed_profile
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -102,6 +102,31 @@ def database_line(map_yaml, name: str) -> ClosedLine | None:
         return ClosedLine(Raceline.read_csv(path).line.xy, spacing=SPACING)
     except ValueError:  # another group's format: nothing to compare with
         return None
+
+
+DATABASE_PULL_REACH = 3.0
+"""Metres either side over which compare_with_database spreads each pull of the database's line into our margin."""
+_DATABASE_PULL_TRIES = 30
+# Rounds of pulls: the database's line may come 0.2 m closer to an edge than ours, and each round frees most of it.
+
+
+def compare_with_database(track, database: ClosedLine, limits: SpeedLimits, vehicle_width: float) -> dict:
+    """The database's line against our clearance (JSON-ready): its lap time under `limits` as it is, how close it
+    comes to an edge and where (s on the center line), and its lap time pulled back smoothly to vehicle_width / 2
+    from the edges as ours is kept (None where it cannot be): lap times compared at equal clearance."""
+    gap = clearance(track, database.xy)
+    worst = int(np.argmin(gap))
+    try:
+        held = timed(within_margin(track, database, vehicle_width / 2, reach=DATABASE_PULL_REACH,
+                                    tries=_DATABASE_PULL_TRIES), limits).lap_time
+    except ValueError:
+        held = None
+    return {
+        "database_raceline_laptime_s": round(timed(database, limits).lap_time, 3),
+        "database_min_clearance_m": round(float(gap[worst]), 3),
+        "database_min_clearance_at_s_m": round(float(track.centerline.project(database.xy[worst]).s), 2),
+        "database_raceline_laptime_at_clearance_s": None if held is None else round(held, 3),
+    }
 
 
 def plan_raceline(track, params: VehicleParams | None = None, vehicle_width: float | None = None,
