@@ -128,7 +128,7 @@ def test_the_line_keeps_its_clearance_to_the_millimetres(name):
     track, params = load_track(name), VehicleParams()
     half = params.width / 2 + SAFETY_MARGIN
     gap = clearance(track, plan_raceline(track, params, objective="lap_time").line.xy).min()
-    assert half <= gap < half + 0.006
+    assert half <= gap < half + 0.008
 
 
 def test_a_line_held_in_a_wider_margin_stays_smooth():

@@ -41,7 +41,7 @@ _DIRECTION_BLUR = 1.5
 # of the race-track maps the directions cross beyond the inner edge.
 _CROSSING_FRACTION = 0.8
 # Offsets stop at this fraction of the distance to where neighbouring directions cross.
-_SAFETY = 0.002
+_SAFETY = 0.005
 # Extra margin (m) kept inside the bounds, so that resampling between stations seldom breaks the margin (where it
 # does, within_margin pulls the line back): every millimetre of it costs about 0.01 % of the lap.
 _PULL_EXTRA = 0.002
