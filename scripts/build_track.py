@@ -13,8 +13,8 @@ from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.grid_cleaning import CleaningLimits
 from f1tenth_mj.plan.mincurv import clearance
-from f1tenth_mj.plan.raceline import (OBJECTIVES, SAFETY_MARGIN, centerline_plan, compare_with_database,
-                                      database_line, plan_raceline)
+from f1tenth_mj.plan.raceline import (DATABASE_COMPARISON, OBJECTIVES, SAFETY_MARGIN, centerline_plan,
+                                      compare_with_database, database_line, plan_raceline)
 from f1tenth_mj.plan.speed import SpeedLimits
 from f1tenth_mj.plots import plot_raceline, plot_track
 from f1tenth_mj.track import load_track
@@ -104,8 +104,7 @@ def main() -> None:
         "objective": args.objective,
         # The race-track database's own line beside the map, timed with the same profile: as it is, and held as
         # far from the edges as ours (it was planned for another car and may come closer).
-        **(compared or dict.fromkeys(("database_raceline_laptime_s", "database_min_clearance_m",
-                                      "database_min_clearance_at_s_m", "database_raceline_laptime_at_clearance_s"))),
+        **(compared or dict.fromkeys(DATABASE_COMPARISON)),
         "max_abs_curvature": round(float(np.abs(raceline.line.curvature).max()), 4),
         "min_clearance_m": round(float(clearance(track, raceline.line.xy).min()), 3),
         "plan_seconds": round(plan_seconds, 3),

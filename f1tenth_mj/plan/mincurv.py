@@ -317,8 +317,8 @@ def within_margin(track, line: ClosedLine, half_width: float, reach: float = 1.0
         left_over, right_over = _overshoot(track, line.xy, half_width)
         if not (np.any(left_over > 0) or np.any(right_over > 0)):
             return line
-        # Widen each correction (plus a little) and blur it, so that the pulled line stays smooth. It moves
-        # along the line's own normals: the center line's turn abruptly inside tight corners.
+        # Widen each correction (plus a little) and blur it, so that the pulled line stays smooth. It moves along
+        # the line's own normals: seen from a line inside a tight corner, the center line's normals jump.
         width = max(int(round(reach / (line.length / len(line)))), 1)
         shift = sum(sign * gaussian_filter1d(maximum_filter1d(over + _PULL_EXTRA * (over > 0), 2 * width + 1,
                                                               mode="wrap"), width / 3, mode="wrap")

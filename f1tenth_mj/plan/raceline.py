@@ -104,6 +104,9 @@ def database_line(map_yaml, name: str) -> ClosedLine | None:
         return None
 
 
+DATABASE_COMPARISON = ("database_raceline_laptime_s", "database_min_clearance_m", "database_min_clearance_at_s_m",
+                       "database_raceline_laptime_at_clearance_s")
+"""The keys of compare_with_database's answer."""
 DATABASE_PULL_REACH = 3.0
 """Metres either side over which compare_with_database spreads each pull of the database's line into our margin."""
 _DATABASE_PULL_TRIES = 30
@@ -121,12 +124,9 @@ def compare_with_database(track, database: ClosedLine, limits: SpeedLimits, vehi
                                     tries=_DATABASE_PULL_TRIES), limits).lap_time
     except ValueError:
         held = None
-    return {
-        "database_raceline_laptime_s": round(timed(database, limits).lap_time, 3),
-        "database_min_clearance_m": round(float(gap[worst]), 3),
-        "database_min_clearance_at_s_m": round(float(track.centerline.project(database.xy[worst]).s), 2),
-        "database_raceline_laptime_at_clearance_s": None if held is None else round(held, 3),
-    }
+    return dict(zip(DATABASE_COMPARISON, (round(timed(database, limits).lap_time, 3), round(float(gap[worst]), 3),
+                                          round(float(track.centerline.project(database.xy[worst]).s), 2),
+                                          None if held is None else round(held, 3))))
 
 
 def plan_raceline(track, params: VehicleParams | None = None, vehicle_width: float | None = None,
