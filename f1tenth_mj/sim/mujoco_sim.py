@@ -64,10 +64,6 @@ class NearbyWalls:
 
     def __init__(self, scene: mujoco.MjModel, boxes: Boxes, reach: float, cell_size: float = 0.5):
         self.index = boxes.index(reach, cell_size)
-        self._origin = tuple(float(v) for v in self.index.origin)
-        self._cell_size = float(self.index.cell_size)
-        self._shape = tuple(int(v) for v in self.index.shape)
-        self._last = tuple(float(n - 1) for n in self._shape)
         # The scene's wall geoms in the order of the grid's rows (matched by centre), then an idle proxy's
         # place for the grid's padding: small and buried.
         walls = np.flatnonzero(scene.geom_group == WALL_GROUP)
@@ -99,11 +95,8 @@ class NearbyWalls:
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float, force: bool = False) -> None:
         """Give the proxies the boxes listed for the cell of (x, y), if it is another cell than last time (or force)."""
-        # index.cells, in plain floats: numpy costs more than the whole update for one point. Clamped before
-        # the floor, with 0.0 first, so that NaN reads as cell 0 and an infinity as an edge cell (the step fails).
-        ix = math.floor(min(max(0.0, (x - self._origin[0]) / self._cell_size), self._last[0]))
-        iy = math.floor(min(max(0.0, (y - self._origin[1]) / self._cell_size), self._last[1]))
-        cell = ix * self._shape[1] + iy
+        # NaN reads as cell 0 and an infinity as an edge cell (the step fails).
+        cell = self.index.cell(x, y)
         if cell == self._cell and not force:
             return
         self._cell = cell

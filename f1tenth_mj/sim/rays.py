@@ -42,7 +42,7 @@ _INSIDE_CELL = 0.1
 
 # Beams within this angle of a side's end count as meeting it (a beam through a corner meets both sides).
 _ANGLE_EPS = 1e-9
-# Outward normal of a side in box coordinates, by 2 kind + (sign > 0): -x, +x, -y, +y.
+# Outward normal angles of the sides -x, +x, -y, +y of a box in its coordinates.
 _NORMAL_ANGLE = np.array([np.pi, 0.0, -np.pi / 2, np.pi / 2])
 # A side's angular interval and its copy one turn earlier.
 _COPIES = np.array([[0.0], [2 * np.pi]])
@@ -58,7 +58,7 @@ class _CellIndex:
 
     def __init__(self, boxes: np.ndarray, reach: float, cell_size: float, sectors: int = 1):
         """boxes: packed rows (M, 9) as in Boxes."""
-        self.cell_size = cell_size
+        self.cell_size = float(cell_size)
         self.sectors = sectors
         radius = np.hypot(boxes[:, 6], boxes[:, 7])
         if len(boxes):
@@ -67,8 +67,11 @@ class _CellIndex:
         else:
             lo, hi = np.zeros(2), np.full(2, cell_size)
         self.origin = lo
-        self.shape = tuple(np.maximum(np.ceil((hi - lo) / cell_size).astype(int), 1))
+        self.shape = tuple(int(n) for n in np.maximum(np.ceil((hi - lo) / cell_size).astype(int), 1))
         self._last = np.array(self.shape) - 1
+        # The same in plain floats for `cell`: numpy's scalars cost more than its whole arithmetic.
+        self._origin_xy = tuple(float(v) for v in lo)
+        self._last_xy = tuple(float(n - 1) for n in self.shape)
         rows, ids = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
         # Box by box over the block of cells its reach covers: far fewer pairs than all cells with all boxes.
         for i, box in enumerate(boxes):
@@ -97,6 +100,13 @@ class _CellIndex:
         """Cell numbers (B,) of points (B, 2); points off the grid get a border cell (no box in reach)."""
         cells = np.clip((xy - self.origin) // self.cell_size, 0, self._last)
         return (cells[:, 0] * self.shape[1] + cells[:, 1]).astype(np.int64)
+
+    def cell(self, x: float, y: float) -> int:
+        """The cell number of one point (floats), as `cells`; NaN reads as cell 0, an infinity as an edge cell."""
+        # Clamped before the floor, with 0.0 first, so that NaN reads 0 (max(0.0, nan) is 0.0).
+        ix = math.floor(min(max(0.0, (x - self._origin_xy[0]) / self.cell_size), self._last_xy[0]))
+        iy = math.floor(min(max(0.0, (y - self._origin_xy[1]) / self.cell_size), self._last_xy[1]))
+        return ix * self.shape[1] + iy
 
 
 _CORNERS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
@@ -131,6 +141,20 @@ def _reachable(points: np.ndarray, box: np.ndarray, reach: float, cell_size: flo
     return near[:, None] & (gap <= halfwidth[:, None] + width / 2)
 
 
+def _sides(packed: np.ndarray) -> np.ndarray:
+    """(8, M, 4): the four sides (-x, +x, -y, +y) of each packed box: outward normal (nx, ny) and offset c of the
+    side's line n . p = c, ends (x0, x1, y0, y1) in counter-clockwise order as seen from outside, inward normal angle."""
+    cx, cy, cos, _, sin, _, half_x, half_y, yaw = packed.T[:, :, None]
+    nx = np.concatenate([-cos, cos, sin, -sin], axis=1)
+    ny = np.concatenate([-sin, sin, -cos, cos], axis=1)
+    depth = np.concatenate([half_x, half_x, half_y, half_y], axis=1)
+    length = np.concatenate([half_y, half_y, half_x, half_x], axis=1)
+    # The side's middle, and its ends along the tangent (-ny, nx): the + end comes first seen from outside.
+    mx, my = cx + depth * nx, cy + depth * ny
+    return np.stack([nx, ny, nx * cx + ny * cy + depth, mx - length * ny, mx + length * ny, my + length * nx,
+                     my - length * nx, yaw + _NORMAL_ANGLE + np.pi])
+
+
 class Boxes:
     """The plane footprints of the upright wall and obstacle boxes of a compiled MuJoCo model, cut at one height.
 
@@ -156,6 +180,7 @@ class Boxes:
                              else self.moving_ids)
         self._moving_key = None
         self.version = 0
+        self._listed = None  # (index, cell, version) of a single pose's last cast, and its pairs
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
         self.fixed = self._planar(data, ids[fixed])
@@ -187,6 +212,7 @@ class Boxes:
         self.packed = np.concatenate([self.fixed, pad, self.moving])
         # The same rows as columns (9, M): gathering boxes for many pairs then reads each quantity contiguously.
         self._columns = np.ascontiguousarray(self.packed.T)
+        self._sides = _sides(self.packed)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
 
     def refresh(self, data: mujoco.MjData) -> None:
@@ -202,9 +228,7 @@ class Boxes:
 
     def clear(self, index: _CellIndex, x: float, y: float, reach: float) -> bool:
         """Whether no box comes within reach of the point (x, y), reach at most the index's: a cheap test on floats."""
-        cell_x = min(max(int((x - index.origin[0]) // index.cell_size), 0), index.shape[0] - 1)
-        cell_y = min(max(int((y - index.origin[1]) // index.cell_size), 0), index.shape[1] - 1)
-        if index.count[cell_x * index.shape[1] + cell_y]:
+        if index.count[index.cell(x, y)]:
             return False
         return all(math.hypot(x - cx, y - cy) > reach + radius for cx, cy, radius in self._moving_circles)
 
@@ -217,44 +241,38 @@ class Boxes:
         """
         n_cars, n_beams = len(poses), len(beam_angles)
         step = (beam_angles[-1] - beam_angles[0]) / (n_beams - 1) if n_beams > 1 else 2 * np.pi
-        first = poses[:, 2] + beam_angles[0]
-        owner, columns, _ = self._pairs(index, index.cells(poses[:, :2]))
-        cx, cy, c0, c1, s0, s1, half_x, half_y, box_yaw = columns
-        dx, dy = poses[owner, 0] - cx, poses[owner, 1] - cy
-        local = np.column_stack([dx * c0 + dy * s0, dx * c1 + dy * s1])
-        # Distance from the origin to the line of the x side and of the y side that face it (if positive).
-        dist = np.abs(local) - np.column_stack([half_x, half_y])
+        owner, sides = self._listed_sides(index, poses)
+        origins = poses if n_cars == 1 else poses[owner]
+        # Distance from each pair's origin to the lines of the box's four sides, positive outside: the sides that
+        # face the origin (at most two of a box), and the boxes around it.
+        dist = sides[0] * origins[:, :1] + sides[1] * origins[:, 1:2] - sides[2]
         ranges = np.full(n_cars * n_beams, max_range)
-        pair, kind = np.nonzero((dist > 0) & (dist < max_range))
+        pair = np.flatnonzero((dist > 0) & (dist < max_range))
         if len(pair):
-            car = owner[pair]
-            d = dist[pair, kind]
-            ox, oy = local[pair].T
-            sign = np.sign(local[pair, kind])
-            hx, hy, yaw = half_x[pair], half_y[pair], box_yaw[pair]
-            # Ends of a side in counter-clockwise order as seen from outside: x side sign*(hx, hy) -> sign*(hx, -hy),
-            # y side sign*(-hx, hy) -> sign*(hx, hy).
-            flip = 1 - 2 * kind
-            lo = np.arctan2(sign * hy - oy, sign * flip * hx - ox) + yaw
-            hi = np.arctan2(-sign * flip * hy - oy, sign * hx - ox) + yaw
-            width = np.mod(hi - lo, 2 * np.pi)
+            car = owner[pair >> 2]
+            x, y, first = (poses if n_cars == 1 else poses[car]).T
+            first = first + beam_angles[0]
+            d = dist.ravel()[pair]
+            facing = sides.reshape(8, -1)[3:, pair]
+            inward = facing[4]
+            # Directions to the side's ends, counter-clockwise as seen from the origin, relative to the first beam.
+            ends = np.arctan2(facing[2:4] - y, facing[:2] - x) - first
+            width = np.mod(ends[1] - ends[0], 2 * np.pi)
             # A side's angle, relative to the first beam, may wrap past 2 pi: its copy one turn earlier is cast too.
-            start = np.mod(lo - first[car], 2 * np.pi) - _COPIES
+            start = np.mod(ends[0], 2 * np.pi) - _COPIES
             k_lo = np.maximum(np.ceil((start - _ANGLE_EPS) / step), 0)
             k_hi = np.minimum(np.floor((start + width + _ANGLE_EPS) / step), n_beams - 1)
             counts = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64).ravel()
-            # The beam meets a side's line at d / cos(theta - normal - pi) with theta = first + k step; the flat
-            # beam index car N + k carries the car's offset, which `base` takes back out.
-            normal = yaw + _NORMAL_ANGLE[2 * kind + (sign > 0)]
-            base = first[car] - normal - np.pi - car * (n_beams * step)
-            offset = (k_lo + car * n_beams).astype(np.int64).ravel()
+            # The beam meets a side's line at d / cos(theta - inward) with theta = first + k step; the flat beam
+            # index car N + k carries the car's offset, which `base` takes back out.
+            base = first - inward - car * (n_beams * step)
+            first_beam = (k_lo + car * n_beams).astype(np.int64).ravel()
             side = np.repeat(np.arange(2 * len(pair)) % len(pair), counts)
-            beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - offset, counts)
+            beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - first_beam, counts)
             np.minimum.at(ranges, beam, d[side] / np.cos(base[side] + beam * step))
         ranges = ranges.reshape(n_cars, n_beams)
-        ranges[owner[np.maximum(dist[:, 0], dist[:, 1]) < 0]] = 0.0
+        ranges[owner[dist.max(axis=1) < 0]] = 0.0
         return ranges
-
 
     def cast_beams(self, index: _CellIndex, poses: np.ndarray, beam_angles: np.ndarray, max_range: float) -> np.ndarray:
         """Distances (B, N) along beam_angles (relative to each yaw) from poses (B, 3); misses read max_range.
@@ -322,18 +340,41 @@ class Boxes:
         overlapping[car[~apart]] = True
         return overlapping
 
+    def _listed_sides(self, index: _CellIndex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(owner (P,), sides (8, P, 4) as in `_sides`) of the pairs of poses (B, 3) with the boxes that index lists for
+        their cells and the moving boxes. A single pose's are kept for the next cast from the same cell."""
+        if len(poses) > 1:
+            owner, box_id, _ = self._pair_ids(index, index.cells(poses[:, :2]))
+            return owner, self._sides[:, box_id]
+        key = (index, index.cell(*poses[0, :2].tolist()), self.version)
+        if self._listed is None or self._listed[0] is not index or self._listed[1:3] != key[1:]:
+            owner, box_id, _ = self._pair_ids(index, np.array([key[1]]))
+            self._listed = (*key, owner, self._sides[:, box_id])
+        return self._listed[3:]
+
     def _pairs(self, index: _CellIndex, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
         """(owner, box columns (9, P)) of the pairs of each row (R,) of index's cells with the boxes it lists (sorted by
         owner), then with every moving box; and the number of listed pairs.
         """
+        owner, box_id, n_listed = self._pair_ids(index, rows)
+        return owner, self._columns[:, box_id], n_listed
+
+    def _pair_ids(self, index: _CellIndex, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """(owner, box row in packed) of the pairs of `_pairs`, and the number of listed pairs."""
         count = index.count[rows]
-        owner = np.repeat(np.arange(len(rows)), count)
-        box_id = index.flat[np.arange(len(owner)) - np.repeat(np.cumsum(count) - count - index.start[rows], count)]
+        if len(rows) == 1:
+            # One row's boxes are a slice of the lists: far cheaper than the index arithmetic for many.
+            first = index.start[rows[0]]
+            box_id = index.flat[first:first + count[0]]
+            owner = np.zeros(len(box_id), dtype=np.int64)
+        else:
+            owner = np.repeat(np.arange(len(rows)), count)
+            box_id = index.flat[np.arange(len(owner)) - np.repeat(np.cumsum(count) - count - index.start[rows], count)]
         moving = np.arange(len(self.fixed) + 1, len(self.packed))
         if len(moving):
             owner = np.concatenate([owner, np.repeat(np.arange(len(rows)), len(moving))])
             box_id = np.concatenate([box_id, np.tile(moving, len(rows))])
-        return owner, self._columns[:, box_id], int(count.sum())
+        return owner, box_id, int(count.sum())
 
 
 def _geom_name(model: mujoco.MjModel, geom: int) -> str:
