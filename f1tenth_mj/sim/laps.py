@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 
 def arc_step(s_prev, s, length: float):
-    """Signed arc length from s_prev to s the shorter way round (scalars or arrays): a car moves far less than half a lap between updates."""
-    return (np.asarray(s) - s_prev + length / 2) % length - length / 2
+    """Signed arc length from s_prev to s the shorter way round (floats or arrays): a car moves far less than half a lap between updates."""
+    # Plain operators: on floats they stay floats (numpy's scalars would cost more than the lap counter's update).
+    return (s - s_prev + length / 2) % length - length / 2
 
 
 def lap_completed(progress, laps, length: float):
-    """Whether the progress has passed the next multiple of the length (scalars or arrays)."""
-    return np.asarray(progress) >= (np.asarray(laps) + 1) * length
+    """Whether the progress has passed the next multiple of the length (floats and ints, or arrays)."""
+    return progress >= (laps + 1) * length
 
 
 class LapCounter:
@@ -42,7 +41,7 @@ class LapCounter:
     def update(self, s: float, time: float) -> bool:
         """Advance to arc length s at time; True on the update that completes a lap."""
         s = self._checked(s)
-        self.progress += float(arc_step(self._s, s, self.length))
+        self.progress += arc_step(self._s, s, self.length)
         self._s = s
         if not lap_completed(self.progress, self.laps, self.length):
             return False

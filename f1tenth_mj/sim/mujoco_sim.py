@@ -168,6 +168,7 @@ class MujocoCar:
         self._velocity = d.qvel[self._root_qvel:self._root_qvel + 6]
         self._linear_velocity = self._velocity[:3]
         self._contact = d.sensordata[self._contacts:self._contacts + 1]
+        self._qpos, self._qvel, self._warnings = d.qpos, d.qvel, d.warning.number
 
         self.crash_test = self._touching
         """What counts as a crash after a control step: the chassis touching a wall or an obstacle (replaceable)."""
@@ -282,12 +283,12 @@ class MujocoCar:
         rear = weight - front
         front_drive, rear_drive = self._drive
         gain, bias, force, kv = self._gain, self._bias, self._force, self._kv
-        gain[front_drive, 0] = kv * front / weight
-        gain[rear_drive, 0] = kv * rear / weight
-        bias[front_drive, 2] = -gain[front_drive, 0]
-        bias[rear_drive, 2] = -gain[rear_drive, 0]
-        force[front_drive] = -grip * front, grip * front
-        force[rear_drive] = -grip * rear, grip * rear
+        # Element by element: assigning a tuple to a row costs numpy a conversion, twice the time.
+        front_gain, rear_gain = kv * front / weight, kv * rear / weight
+        gain[front_drive, 0], gain[rear_drive, 0] = front_gain, rear_gain
+        bias[front_drive, 2], bias[rear_drive, 2] = -front_gain, -rear_gain
+        force[front_drive, 0], force[front_drive, 1] = -grip * front, grip * front
+        force[rear_drive, 0], force[rear_drive, 1] = -grip * rear, grip * rear
 
     def _touching(self) -> bool:
         """Whether the chassis touches anything (a wall, an obstacle; the floor only if the car rolled over)."""
@@ -296,9 +297,9 @@ class MujocoCar:
     def _state_failed(self) -> bool:
         """Whether MuJoCo warned (it resets a diverging state silently), the state is not finite, or the car is
         out of bounds without a crash (a crash off the grid is the "point" crash test's)."""
-        d = self.data
-        # A NaN or an infinity anywhere makes the sum one (so do finite values near overflow, as unstable).
-        if d.warning.number.any() or not math.isfinite(d.qpos.sum() + d.qvel.sum()):
+        # A NaN or an infinity anywhere makes the sum one (so do finite values near overflow, as unstable). Summed
+        # as lists: numpy's reductions cost more than the sums for so few numbers.
+        if any(self._warnings.tolist()) or not math.isfinite(sum(self._qpos.tolist()) + sum(self._qvel.tolist())):
             return True
         return self.bounds is not None and not self.crashed and not in_world(*self._position.tolist(), self.bounds)
 

@@ -218,11 +218,12 @@ class Boxes:
     def refresh(self, data: mujoco.MjData) -> None:
         """Re-read the moving boxes from data, if they moved (then `version` counts one more)."""
         ids = self._moving_rows
-        pos, mat = data.geom_xpos[ids], data.geom_xmat[ids]
-        if self._moving_key is not None and (pos == self._moving_key[0]).all() and (mat == self._moving_key[1]).all():
+        # Compared as bytes: a few times cheaper than numpy's comparisons of so small arrays.
+        key = data.geom_xpos[ids].tobytes() + data.geom_xmat[ids].tobytes()
+        if key == self._moving_key:
             return
         self.moving = self._planar(data, self.moving_ids)
-        self._moving_key = pos.copy(), mat.copy()
+        self._moving_key = key
         self.version += 1
         self._pack()
 
