@@ -243,19 +243,19 @@ class Boxes:
         n_cars, n_beams = len(poses), len(beam_angles)
         step = (beam_angles[-1] - beam_angles[0]) / (n_beams - 1) if n_beams > 1 else 2 * np.pi
         owner, sides = self._listed_sides(index, poses)
-        origins = poses if n_cars == 1 else poses[owner]
+        single = n_cars == 1
+        origins = poses if single else poses[owner]
         # Distance from each pair's origin to the lines of the box's four sides, positive outside: the sides that
         # face the origin (at most two of a box), and the boxes around it.
         dist = sides[0] * origins[:, :1] + sides[1] * origins[:, 1:2] - sides[2]
         ranges = np.full(n_cars * n_beams, max_range)
         pair = np.flatnonzero((dist > 0) & (dist < max_range))
         if len(pair):
-            car = owner[pair >> 2]
-            x, y, first = (poses if n_cars == 1 else poses[car]).T
+            # A single pose's pairs are all car 0's: its origin and beam offsets are scalars.
+            car = 0 if single else owner[pair >> 2]
+            x, y, first = poses[0] if single else poses[car].T
             first = first + beam_angles[0]
-            d = dist.ravel()[pair]
             facing = sides.reshape(8, -1)[3:, pair]
-            inward = facing[4]
             # Directions to the side's ends, counter-clockwise as seen from the origin, relative to the first beam.
             ends = np.arctan2(facing[2:4] - y, facing[:2] - x) - first
             width = np.mod(ends[1] - ends[0], 2 * np.pi)
@@ -265,12 +265,15 @@ class Boxes:
             k_hi = np.minimum(np.floor((start + width + _ANGLE_EPS) / step), n_beams - 1)
             counts = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64).ravel()
             # The beam meets a side's line at d / cos(theta - inward) with theta = first + k step; the flat beam
-            # index car N + k carries the car's offset, which `base` takes back out.
-            base = first - inward - car * (n_beams * step)
+            # index car N + k carries the car's offset, which `base` takes back out. Both copies of a side carry
+            # its d and base, repeated for the beams they meet.
+            per_side = np.empty((2, 2, len(pair)))
+            per_side[0] = dist.ravel()[pair]
+            per_side[1] = first - facing[4] - car * (n_beams * step)
+            d, base = np.repeat(per_side.reshape(2, -1), counts, axis=1)
             first_beam = (k_lo + car * n_beams).astype(np.int64).ravel()
-            side = np.repeat(np.arange(2 * len(pair)) % len(pair), counts)
-            beam = np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts - first_beam, counts)
-            np.minimum.at(ranges, beam, d[side] / np.cos(base[side] + beam * step))
+            beam = np.arange(len(d)) - np.repeat(np.cumsum(counts) - counts - first_beam, counts)
+            np.minimum.at(ranges, beam, d / np.cos(base + beam * step))
         ranges = ranges.reshape(n_cars, n_beams)
         ranges[owner[dist.max(axis=1) < 0]] = 0.0
         return ranges
