@@ -120,6 +120,54 @@ def test_batched_scan_equals_single_scans(porto, num_beams):
     assert np.all(scans[1][[2, 9]].min(axis=1) < scans[0][[2, 9]].min(axis=1))
 
 
+def test_dense_scan_matches_mujoco_at_wall_corners_and_inside():
+    # Poses a centimetre off the corners of wall boxes of a generated track, and a few metres of wall in
+    # reach: beams graze corners and meet short end faces, the cases of a side's ends and which sides face the
+    # origin. From inside a box every beam reads 0.
+    track = load_track("narrow")
+    model = scene.track_spec(track).compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    config = SimConfig(num_beams=1080, fov=1.5 * np.pi)
+    caster = RayCaster(model, config)
+    boxes = caster.boxes.fixed
+    rng = np.random.default_rng(3)
+    checked = 0
+    for i in rng.choice(len(boxes), 6, replace=False):
+        cx, cy, c0, c1, s0, s1, hx, hy, _ = boxes[i]
+        corner = rng.choice([-1.0, 1.0], 2) * (hx + 0.01, hy + 0.01)
+        xy = [cx + corner[0] * c0 + corner[1] * c1, cy + corner[0] * s0 + corner[1] * s1]
+        pose = np.array([*xy, rng.uniform(-np.pi, np.pi)])
+        ranges = caster.scan(data, pose)
+        if np.any(ranges == 0):
+            continue  # the corner lies inside the next box of the wall
+        np.testing.assert_allclose(ranges, _mj_ranges(model, data, pose, config.beam_angles, 4.0), atol=1e-6)
+        checked += 1
+    assert checked >= 3
+    np.testing.assert_array_equal(caster.scan(data, [*boxes[0, :2], 0.5]), 0.0)
+
+
+def test_dense_scan_sees_obstacles_placed_in_the_same_cell(porto):
+    # A single dense scan keeps its cell's boxes for the next scan from the cell: obstacles placed since (a new
+    # version of the moving boxes) and a new origin in the cell must both be cast.
+    track, model, data = porto
+    config = SimConfig(num_beams=1080, fov=1.5 * np.pi)
+    caster = RayCaster(model, config)
+    s0 = 12.0
+    pose = np.array([*track.centerline.point_at(s0), track.centerline.heading_at(s0)])
+    scene.set_obstacles(model, data, np.zeros((0, 3)))
+    mujoco.mj_forward(model, data)
+    clear = caster.scan(data, pose)
+    scene.set_obstacles(model, data, np.array([[*track.centerline.point_at(s0 + 1.2), 0.3]]))
+    mujoco.mj_forward(model, data)
+    for shift in ([0.0, 0.0, 0.0], [0.02, -0.03, 0.4]):
+        moved = pose + shift
+        ranges = caster.scan(data, moved)
+        np.testing.assert_allclose(ranges, _mj_ranges(model, data, moved, config.beam_angles, 4.0), atol=1e-6)
+    ahead = np.abs(config.beam_angles) < 0.1
+    assert np.all(caster.scan(data, pose)[ahead] < 1.2) and np.all(clear[ahead] > 1.2)
+
+
 def _overlap(box_pose, half, car_pose, car_half=(0.29, 0.155)):
     spec = mujoco.MjSpec()
     _box(spec.worldbody, [box_pose[0], box_pose[1], 0.2], [*half, 0.2], yaw=box_pose[2])

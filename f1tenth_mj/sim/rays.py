@@ -10,7 +10,9 @@ tested always. Two casts share it:
   are kept; a beam meets such a side exactly when its direction lies between the directions to the side's
   ends, and the beams in that angle follow from the even beam spacing by index arithmetic, so each beam is
   only tested against the sides it crosses: distance d / cos(theta - phi), d the distance to the side's
-  line and phi its inward normal; the nearest per beam wins;
+  line and phi its inward normal; the nearest per beam wins. The sides (normal, line offset, ends, inward
+  angle) are tabled once per box, and a single pose keeps its cell's rows for the next scans from that cell:
+  numpy's per-call cost, not the arithmetic, is most of a scan;
 - a few beams (`Boxes.cast_beams`, e.g. the paper's 10): the grid also splits directions into sectors,
   and each beam is slab-tested against the few boxes listed for its cell and sector.
 
@@ -391,7 +393,8 @@ class RayCaster:
 
     A scan of a few beams from one pose goes to MuJoCo's `mj_multiRay` (the same distances to rounding, a few
     times faster than numpy for so few rays), unless the pose lies within a box or near one, where MuJoCo would
-    report the way out and the beam must read 0: there, and for many poses or beams, the numpy casts of Boxes.
+    report the way out and the beam must read 0: there, and for many poses or beams, the numpy casts of Boxes
+    (`mj_multiRay` tests every geom for every ray: 1080 beams take it about four times as long).
     """
 
     def __init__(self, model: mujoco.MjModel, config: SimConfig, height: float = RAY_HEIGHT):
