@@ -1,8 +1,12 @@
 """Whether the range finder sees a task's obstacles in time to steer around them at the racing line's speed: the
 share of the task's obstacle layouts (and squares) that pass f1tenth_mj/evaluation/avoidability.py's sight test,
 an upper bound on any agent's completion with obstacles. One JSON line per beam count; the last one summarises.
+--agent RUN_DIR[:STEP] judges that run's own task (track, preset, beams) instead, and races the checkpoint (default
+its last) over --laps laps of it, counting how they end: a lap, a crash into a square the racing line runs
+through (one to swerve round), into a square beside the line, into a wall.
 
     python scripts/avoidability.py --track ../shared/maps/porto/porto.yaml [--episodes 1000] [--num-beams 10 20]
+    python scripts/avoidability.py --agent results/ablation/runs/ou03/cth_mincurve/seed_0 --laps 200
 """
 
 from __future__ import annotations
@@ -10,13 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import tasks
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
-from f1tenth_mj.evaluation.avoidability import avoidability
+from f1tenth_mj.evaluation.avoidability import avoidability, crash_causes
+from f1tenth_mj.evaluation.learning_curve import checkpoint_in_its_task
 from f1tenth_mj.presets import PRESETS
 
 
@@ -31,8 +37,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=cli_errors.nonnegative_int, default=0, help="seed of the layouts")
     parser.add_argument("--num-beams", nargs="+", type=cli_errors.positive_int, default=None,
                         help="beam counts to judge (default: the preset's)")
+    parser.add_argument("--agent", default=None, metavar="RUN_DIR[:STEP]",
+                        help="a training run whose task is judged and whose checkpoint races --laps laps of it")
+    parser.add_argument("--laps", type=cli_errors.positive_int, default=200, help="laps the --agent races")
     args = parser.parse_args(argv)
     with cli_errors.usage(parser):
+        if args.agent is not None:
+            args.run, args.step = _run_checkpoint(args.agent)
+            env = json.loads((args.run / "config.json").read_text())["env"]
+            args.task, args.track, args.preset = env["task"], env["track"], env.get("preset", args.preset)
+            args.num_beams = [env["num_beams"]] if env.get("num_beams") else None
         args.track = track_argument(args.track, args.maps_dir)
         load_course(str(args.track))
     results = [avoidability(args.task, args.track, args.preset, args.episodes, args.seed, beams)
@@ -42,7 +56,28 @@ def main(argv: list[str] | None = None) -> None:
     summary = {"command": " ".join(["python scripts/avoidability.py", *sys.argv[1:]]),
                "avoidable_layouts": {str(r["num_beams"]): r["avoidable_layouts"] for r in results},
                "avoidable_layouts_grip": {str(r["num_beams"]): r["avoidable_layouts_grip"] for r in results}}
+    if args.agent is not None:
+        causes = crash_causes(*checkpoint_in_its_task(args.run, args.step, args.seed), args.laps)
+        summary.update(agent=str(args.run), step=args.step, laps=args.laps, endings=causes)
     print(json.dumps(summary))
+
+
+def _run_checkpoint(text: str) -> tuple[Path, int]:
+    """RUN_DIR[:STEP] as (run folder, step): the run's last checkpoint when no step is given."""
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for a run)
+
+    folder, _, step = text.partition(":")
+    run = Path(folder)
+    if not (run / "config.json").is_file():
+        raise ValueError(f"--agent {text}: {run} is not a training run (no config.json)")
+    steps = checkpoint.checkpoint_steps(run)
+    if not steps:
+        raise ValueError(f"--agent {text}: {run} holds no checkpoint")
+    if not step:
+        return run, steps[-1]
+    if not step.isdigit() or int(step) not in steps:
+        raise ValueError(f"--agent {text}: no checkpoint at step {step!r} (steps: {', '.join(map(str, steps))})")
+    return run, int(step)
 
 
 if __name__ == "__main__":

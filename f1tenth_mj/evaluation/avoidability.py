@@ -139,3 +139,40 @@ def avoidability(task: str = "cth_mincurve", track: str = "oval_small", preset: 
         "squares": len(squares),
         "squares_off_the_line": share([0] * (len(squares) - needless) + [1] * needless),
     }
+
+
+CRASH_CAUSES = ("completed", "square_on_line", "square_off_line", "wall", "timeout", "physics_failure")
+"""How crash_causes sorts episodes: a lap, a crash into a square the racing line runs through (one to swerve
+round), into a square the line clears, into a wall, a timeout, a physics failure."""
+
+
+def crash_causes(env, agent, laps: int) -> dict[str, int]:
+    """How `laps` episodes of a task (with obstacles) driven by agent (observation -> action) end (CRASH_CAUSES).
+    A crash is the nearest square's when the car's centre is within the square's half diagonal and the car's
+    half length of it, else the wall's."""
+    sim, course = env.physics.sim, env.task.course
+    size, params = sim.config.obstacle_size, sim.params
+    reach = size / math.sqrt(2) + params.length / 2
+    counts = dict.fromkeys(CRASH_CAUSES, 0)
+    for _ in range(laps):
+        timestep = env.reset()
+        while not timestep.last():
+            timestep = env.step(agent(timestep.observation))
+        observation, squares = timestep.observation, np.asarray(env.task.obstacle_positions).reshape(-1, 3)
+        if observation["physics_failure"][0]:
+            cause = "physics_failure"
+        elif observation["lap_complete"][0]:
+            cause = "completed"
+        elif not observation["crashed"][0]:
+            cause = "timeout"
+        else:
+            distances = np.hypot(*(squares[:, :2] - np.asarray(sim.state.pose[:2])).T)
+            near = int(np.argmin(distances)) if len(squares) else None
+            if near is None or distances[near] > reach:
+                cause = "wall"
+            else:
+                on_line = clearing_shift(course, squares[near], size, params.width) > 0
+                cause = "square_on_line" if on_line else "square_off_line"
+        counts[cause] += 1
+    return counts
+

@@ -63,14 +63,19 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
-    """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task."""
+def checkpoint_in_its_task(run: Path, step: int, seed: int):
+    """(the run's own task with obstacles from the start line, seeded `seed`; its checkpoint's deterministic actor)."""
     from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
 
     env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
     options = {**env_cfg.task_options(), "obstacles": True, "seed": seed, "start": "line"}
-    env = tasks.load(env_cfg.task, **options)
-    policy = checkpoint.load_policy(checkpoint.checkpoint_path(run, step))
+    return tasks.load(env_cfg.task, **options), checkpoint.load_policy(checkpoint.checkpoint_path(run, step))
+
+
+def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
+    """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task."""
+    env, policy = checkpoint_in_its_task(run, step, seed)
+    env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
     result = summary(run_laps(env, policy, laps))
     return {
         "run": str(run), "task": env_cfg.task, "seed": env_cfg.seed, "simulator": env_cfg.simulator, "step": step,
