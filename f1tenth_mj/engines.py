@@ -13,12 +13,13 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import dataclasses
-import multiprocessing
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
+
+from f1tenth_mj.processes import worker_pool
 
 ENGINES = ("local", "ray")
 """The engines `make_engine` knows, by name."""
@@ -71,8 +72,7 @@ class LocalEngine:
             self._waiting.append(unit)
             return
         if self._pool is None:
-            context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no inherited threads
-            self._pool = concurrent.futures.ProcessPoolExecutor(self.workers, context)
+            self._pool = worker_pool(self.workers, "spawn")  # a fresh interpreter per worker: no inherited threads
         self._running[self._pool.submit(_call, str(self.root), unit.fn, unit.args)] = unit
 
     def finished(self) -> Iterator[tuple[Unit, Any]]:

@@ -10,10 +10,7 @@ import concurrent.futures
 import dataclasses
 import itertools
 import multiprocessing
-import multiprocessing.connection
-import os
 import signal
-import threading
 from typing import Callable, Iterable
 
 import numpy as np
@@ -22,6 +19,7 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import Course, load_course
 from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
+from f1tenth_mj.processes import worker_pool
 from f1tenth_mj.sim import SIMULATORS, make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
 from f1tenth_mj.sim.obstacles import sample_obstacles
@@ -231,22 +229,7 @@ def _init_worker(setup: Setup) -> None:
     # Ctrl-C is the parent's to handle (it keeps the finished episodes and ends the workers), not a traceback
     # from every worker; and a worker must not outlive a parent killed outright.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent()
     _WORKER = Evaluator(setup)
-
-
-def _exit_with_parent() -> None:
-    """Ends this worker as soon as the process that started it ends, however it ends (SIGKILL included):
-    otherwise a worker waits on its task queue forever, and keeps the forkserver alive with it."""
-    parent = multiprocessing.parent_process()
-    if parent is None:
-        return
-
-    def watch():
-        multiprocessing.connection.wait([parent.sentinel])  # readable once the parent has ended
-        os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _worker_episode(index: int) -> Episode:
@@ -298,9 +281,8 @@ def _evaluate_in_workers(setup: Setup, todo: list[int], workers: int, record: Ca
     load_course(setup.track)  # a bad track fails here with its own message, not as a broken worker pool
     # Workers fork from a clean server process that imported this module once: as safe as spawn (no
     # inherited torch threads or GL contexts) without paying the imports again in every worker.
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    pool = concurrent.futures.ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker, (setup,))
+    multiprocessing.get_context("forkserver").set_forkserver_preload([__name__])
+    pool = worker_pool(min(workers, len(todo)), "forkserver", _init_worker, (setup,))
     queue = iter(todo)
     try:
         # One episode per task, a few queued per worker, each taken as it ends: an interruption loses no

@@ -24,7 +24,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import concurrent.futures  # noqa: E402
-import multiprocessing  # noqa: E402
 
 import tasks  # noqa: E402
 from f1tenth_mj.evaluation.paper_agents import run_laps, summary  # noqa: E402
@@ -32,6 +31,7 @@ from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 from f1tenth_mj.plots import legend_below  # noqa: E402
 from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
+from f1tenth_mj.processes import worker_pool  # noqa: E402
 
 FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
 
@@ -94,8 +94,7 @@ def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed
     if not path.is_file():
         path.write_text(",".join(FIELDS) + "\n")
     todo = [(run, step) for run in runs for step in checkpoint_steps(run, every) if (str(run), step) not in done]
-    context = multiprocessing.get_context("forkserver")
-    with concurrent.futures.ProcessPoolExecutor(workers, context) as pool:
+    with worker_pool(workers, "forkserver") as pool:
         futures = [pool.submit(evaluate_checkpoint, run, step, laps, seed) for run, step in todo]
         for future in concurrent.futures.as_completed(futures):
             row = future.result()

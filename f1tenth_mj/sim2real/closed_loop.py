@@ -10,11 +10,11 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
-import multiprocessing
 
 import numpy as np
 
 from f1tenth_mj.evaluation.benchmark import SIMULATORS, Episode, Evaluator, Setup
+from f1tenth_mj.processes import worker_pool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,8 +85,7 @@ def drive_in_both(agents, track: str, laps: int, seed: int = 0, obstacles: bool 
             done(job[0])
     else:
         # spawn, as the benchmark does: a forked torch or GL state can hang the child.
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(min(workers, len(jobs)), context) as pool:
+        with worker_pool(min(workers, len(jobs)), "spawn") as pool:
             futures = {pool.submit(_drive_job, job): job[0] for job in jobs}
             for future in concurrent.futures.as_completed(futures):
                 done(futures[future])
