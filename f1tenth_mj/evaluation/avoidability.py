@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 import tasks
+from f1tenth_mj.evaluation.paper_agents import run_laps
 from f1tenth_mj.sim.kinematic import BatchedKinematic, kinematic_step
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -88,14 +89,15 @@ class Sight:
     def distance(self, square: np.ndarray, behind: float) -> tuple[float, float]:
         """(sight distance (m) from the car's centre to the square's arc length on the racing line, the line's
         speed there); 0 when the square is first seen within `behind` of it."""
-        line, speed = self.course.mincurve.line, self.course.mincurve
+        raceline = self.course.mincurve
+        line = raceline.line
         s = (float(line.project(square[:2]).s) - self.offsets) % line.length
         poses = np.column_stack([line.point_at(s), line.heading_at(s)])
         free = self.cars.reset(poses).ranges
         seen = np.flatnonzero((self.cars.reset(poses, square[None, :]).ranges < free - SEEN).any(axis=1))
         if not len(seen) or self.offsets[seen[0]] <= behind:
-            return 0.0, float(speed.speed_at(s[-1]))
-        return float(self.offsets[seen[0]]), float(speed.speed_at(s[seen[0]]))
+            return 0.0, float(raceline.speed_at(s[-1]))
+        return float(self.offsets[seen[0]]), float(raceline.speed_at(s[seen[0]]))
 
 
 def avoidability(task: str = "cth_mincurve", track: str = "oval_small", preset: str = "testbed", episodes: int = 200,
@@ -137,7 +139,7 @@ def avoidability(task: str = "cth_mincurve", track: str = "oval_small", preset: 
         "avoidable_squares": share([fine for fine, _ in squares]),
         "avoidable_squares_grip": share([fine for _, fine in squares]),
         "squares": len(squares),
-        "squares_off_the_line": share([0] * (len(squares) - needless) + [1] * needless),
+        "squares_off_the_line": round(100.0 * needless / len(squares), 1) if squares else None,
     }
 
 
@@ -155,17 +157,10 @@ def crash_causes(env, agent, laps: int) -> dict[str, int]:
     reach = size / math.sqrt(2) + params.length / 2
     counts = dict.fromkeys(CRASH_CAUSES, 0)
     for _ in range(laps):
-        timestep = env.reset()
-        while not timestep.last():
-            timestep = env.step(agent(timestep.observation))
-        observation, squares = timestep.observation, np.asarray(env.task.obstacle_positions).reshape(-1, 3)
-        if observation["physics_failure"][0]:
-            cause = "physics_failure"
-        elif observation["lap_complete"][0]:
-            cause = "completed"
-        elif not observation["crashed"][0]:
-            cause = "timeout"
-        else:
+        (lap,) = run_laps(env, agent, 1)  # the episode's last state stays in the task and simulator
+        cause = lap.outcome
+        if cause == "crashed":
+            squares = np.asarray(env.task.obstacle_positions).reshape(-1, 3)
             distances = np.hypot(*(squares[:, :2] - np.asarray(sim.state.pose[:2])).T)
             near = int(np.argmin(distances)) if len(squares) else None
             if near is None or distances[near] > reach:

@@ -232,33 +232,29 @@ def evaluate(setup: Setup, agents, laps: int, free_laps: int, on_laps=None) -> l
     return rows
 
 
-def table(rows: list[dict], authors: dict[str, dict[str, float]]) -> str:
-    """A Markdown table of the rows beside the authors' simulator's results (completion %, lap time s)."""
-
-    def cell(result: dict | None) -> str:
-        if result is None:
-            return "-"
-        lap_time = result["lap_time"]
-        time = "-" if lap_time is None or not np.isfinite(lap_time) else f"{lap_time:.2f} s"
-        return f"{result['completion']:.1f}% / {time} ({result['laps']} laps)"
-
-    lines = ["| agent | preset | simulator | with obstacles | authors' simulator | without obstacles | authors' simulator |",
-             "|---|---|---|---|---|---|---|"]
-    for row in rows:
-        ref = authors.get(row["agent"], {})
-        theirs = f"{ref['completion']:.1f}% / {ref['lap_time']:.2f} s" if ref else "-"
-        theirs_free = f"{ref['completion_free']:.0f}% / {ref['lap_time_free']:.2f} s" if ref else "-"
-        lines.append(f"| {row['agent']} | {row['preset']} | {row['simulator']} | {cell(row.get('obstacles'))} | "
-                     f"{theirs} | {cell(row.get('free'))} | {theirs_free} |")
-    return "\n".join(lines) + "\n"
-
-
 def _result(completion: float | None, lap_time: float | None, digits: int = 2) -> str:
     """A table cell "completion % / lap time s" ("-" for what is missing)."""
     if completion is None:
         return "-"
     time = "-" if lap_time is None or not np.isfinite(lap_time) else f"{lap_time:.{digits}f} s"
     return f"{completion:.1f}% / {time}"
+
+
+def table(rows: list[dict], authors: dict[str, dict[str, float]]) -> str:
+    """A Markdown table of the rows beside the authors' simulator's results (completion %, lap time s)."""
+
+    def cell(result: dict | None) -> str:
+        return "-" if result is None else f"{_result(result['completion'], result['lap_time'])} ({result['laps']} laps)"
+
+    lines = ["| agent | preset | simulator | with obstacles | authors' simulator | without obstacles | authors' simulator |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        ref = authors.get(row["agent"], {})
+        theirs = _result(ref.get("completion"), ref.get("lap_time"))
+        theirs_free = f"{ref['completion_free']:.0f}% / {ref['lap_time_free']:.2f} s" if ref else "-"
+        lines.append(f"| {row['agent']} | {row['preset']} | {row['simulator']} | {cell(row.get('obstacles'))} | "
+                     f"{theirs} | {cell(row.get('free'))} | {theirs_free} |")
+    return "\n".join(lines) + "\n"
 
 
 def versus_authors(finals: list[dict], fidelity: list[dict], authors: dict[str, dict[str, float]]) -> str:

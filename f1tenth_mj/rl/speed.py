@@ -20,6 +20,7 @@ from tensordict import TensorDict
 from torch import nn
 
 import tasks
+from f1tenth_mj.processes import exit_with_parent
 
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
 from f1tenth_mj.rl.factories import make_optimizers, make_population_loss
@@ -65,6 +66,7 @@ def training_speed(simulator: str, track: str, members: int, steps: int, warmup:
 
 def _protocol_worker(configs: list[TrainConfig], barrier, results) -> None:
     """One worker of protocol_speed: warm up, wait for the others, train its population, report (start, end)."""
+    exit_with_parent()  # a benchmark stopped outright must not leave its populations training
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         _warm_up(configs[0], Path(tmp) / "warm")
