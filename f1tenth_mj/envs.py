@@ -36,6 +36,20 @@ STATUS_KEYS = ("crashed", "lap_complete", "physics_failure", "lap_time", "progre
 REFERENCES = ("centerline", "mincurve")
 """The reference lines a reward signal can measure against."""
 
+OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
+"""How an episode ends; exactly one per episode."""
+
+
+def episode_outcome(observation) -> str:
+    """How the episode whose last observation this is ended (a crash on the finish line is a crash, as its
+    reward says)."""
+    if observation["physics_failure"][0]:
+        return "physics_failure"
+    if observation["crashed"][0]:
+        return "crashed"
+    return "completed" if observation["lap_complete"][0] else "timeout"
+
+
 STARTS = ("line", "random")
 """Where an episode starts: at rest on the start line, or at rest at a uniformly random arc length of the center
 line (a task also accepts a fixed (x, y, yaw) pose)."""
@@ -63,6 +77,8 @@ class RacingPhysics(control.Physics):
 
     def __init__(self, sim: Simulator):
         self.sim = sim
+        self.on_step: Callable[[Simulator, SimState], None] | None = None
+        """When set, sees every control step (a decision's steps are then taken one at a time, to the same end)."""
         self._references = (0.0, 0.0)
         self._replay = None  # the kinematic car's stand-in in the MuJoCo scene, made on the first render
         self._renderer = None  # ((camera, width, height), render.FrameRenderer)
@@ -72,7 +88,14 @@ class RacingPhysics(control.Physics):
         self._references = control
 
     def step(self, n_sub_steps=1):
-        self.sim.step(*self._references, n_steps=n_sub_steps)
+        if self.on_step is None:
+            self.sim.step(*self._references, n_steps=n_sub_steps)
+            return
+        for _ in range(n_sub_steps):
+            state = self.sim.step(*self._references)
+            self.on_step(self.sim, state)
+            if state.crashed or state.physics_failure:
+                break
 
     def time(self):
         return self.sim.state.time
@@ -177,29 +200,35 @@ class RacingTask(base.Task):
         self._s_before = 0.0
         self._xy_before = np.zeros(2)
 
-    def initialize_episode(self, physics: RacingPhysics):
+    def seed_episode(self, seed) -> None:
+        """Draws the next episode's randomness (start, obstacles, range noise) from `seed` (anything
+        np.random.SeedSequence takes) whatever came before: how an evaluation seeds its episodes by index."""
+        self._random = np.random.RandomState(np.random.SeedSequence(seed).generate_state(4))
+
+    def draw_episode(self, physics: RacingPhysics) -> tuple[tuple[float, float, float], np.ndarray]:
+        """The next episode's start pose and (K, 3) obstacles, drawn from the task's randomness."""
         config = physics.sim.config
         track = self.course.track
-        start_s = 0.0
+        start_s, start_pose = 0.0, self.start_pose
         if self.start == "random":
             start_s = float(self.random.uniform(0.0, track.length))
             x, y = track.centerline.point_at(start_s)
-            self.start_pose = (float(x), float(y), float(track.centerline.heading_at(start_s)))
+            start_pose = (float(x), float(y), float(track.centerline.heading_at(start_s)))
         elif not isinstance(self.start, str):
-            start_s = float(track.centerline.project(self.start_pose[:2]).s)
+            start_s = float(track.centerline.project(start_pose[:2]).s)
         if not self.obstacles:
-            self.obstacle_positions = np.zeros((0, 3))
-        elif self.preset.obstacle_rule == "waypoints":
-            rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
+            return start_pose, np.zeros((0, 3))
+        rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
+        if self.preset.obstacle_rule == "waypoints":
             xy = self.waypoints.xy
-            first = int(np.argmin(np.hypot(*(xy - self.start_pose[:2]).T)))
-            self.obstacle_positions = sample_waypoint_obstacles(
-                xy, rng, size=config.obstacle_size, first=first, grid=track.map)
-        else:
-            rng = np.random.default_rng(self.random.randint(0, 2**31 - 1))
-            count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
-            self.obstacle_positions = sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s,
-                                                       min_gap=self.preset.obstacle_min_gap)
+            first = int(np.argmin(np.hypot(*(xy - start_pose[:2]).T)))
+            return start_pose, sample_waypoint_obstacles(xy, rng, size=config.obstacle_size, first=first, grid=track.map)
+        count = int(rng.integers(config.num_obstacles[0], config.num_obstacles[1] + 1))
+        return start_pose, sample_obstacles(track, rng, count, size=config.obstacle_size, start_s=start_s,
+                                            min_gap=self.preset.obstacle_min_gap)
+
+    def initialize_episode(self, physics: RacingPhysics):
+        self.start_pose, self.obstacle_positions = self.draw_episode(physics)
         if self.preset.range_noise > 0:
             # Its own generator, so that an episode's length does not shift the next episodes' draws.
             self._noise = np.random.default_rng(self.random.randint(0, 2**31 - 1))

@@ -16,7 +16,6 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import shutil
 from pathlib import Path
@@ -30,13 +29,18 @@ from f1tenth_mj.evaluation import benchmark, plots, tables
 from f1tenth_mj.maps import load_map
 from f1tenth_mj.progress import Progress
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.rl.config import TrainConfig
+from f1tenth_mj.presets import DEFAULT_PRESET
+from f1tenth_mj.rl.config import TrainConfig, apply_settings
 from f1tenth_mj.rl.logs import plot_training_curve
 from f1tenth_mj.rl.train import train_population
 from f1tenth_mj.sim2real.transfer import transfer_matrix
 
 BASELINES = {False: "pure_pursuit", True: "follow_the_gap"}
 """The paper's baseline of each benchmark (by obstacles on/off)."""
+
+PROTOCOL_SETTINGS = ("env.task", "env.track", "env.simulator", "env.seed", "collector.steps", "collector.warmup_steps",
+                     "logging.progress_bar", "logging.checkpoint_every")
+"""Training settings the protocol sets itself: each run's identity, length and checkpoints."""
 
 EPISODES_PER_UNIT = 50
 """Episodes of one evaluation work unit (episodes are seeded by index, so any split gives the same episodes)."""
@@ -69,6 +73,14 @@ class Protocol:
     interrupted driver loses at most of each run in flight on an engine that ships results back (Ray)."""
     seed: int = 0
     """Seed of the evaluation episodes' obstacles."""
+    training: dict = dataclasses.field(default_factory=dict)
+    """Training settings of every run besides PROTOCOL_SETTINGS, as "section.field": value (e.g. "env.preset":
+    "paper_code", "optim.exploration_kind": "ou"); the others keep TrainConfig's defaults (the paper's)."""
+
+    @property
+    def preset(self) -> str:
+        """The environment preset every run trains in and the baselines race in."""
+        return self.training.get("env.preset", DEFAULT_PRESET)
 
     @classmethod
     def quick(cls, track: str = "oval_small") -> "Protocol":
@@ -84,6 +96,10 @@ class Protocol:
             raise ValueError(f"unknown simulators {bad}; choose from {', '.join(suite.SIMULATORS)}")
         if min(self.steps, self.segment_steps, self.laps_no_obstacles, self.laps_obstacles) < 1 or not self.seeds:
             raise ValueError(f"steps, laps and seeds must be positive: {self}")
+        owned = sorted(set(self.training) & set(PROTOCOL_SETTINGS))
+        if owned:
+            raise ValueError(f"training settings {owned} are the protocol's own (tasks, seeds, simulators, steps)")
+        apply_settings(TrainConfig(), self.training)  # an unknown or bad setting fails here, naming it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,13 +157,16 @@ def track_digest(reference: str, root: Path) -> str | None:
     return hashlib.sha256(b"".join((base / f).read_bytes() for f in files)).hexdigest() if files else None
 
 
-def _check_same_track(root: Path, reference: str) -> None:
-    """Refuses a results folder that holds another track's runs."""
+def _check_same_runs(root: Path, protocol: Protocol) -> None:
+    """Refuses a results folder that holds runs trained with other settings or on another track."""
     path = root / "protocol.json"
     if not path.is_file():
         return
     stored = json.loads(path.read_text())
-    old = stored["track"]
+    if stored.get("training", {}) != protocol.training:
+        raise ValueError(f"{root} holds runs trained with the settings {stored.get('training', {})}, not "
+                         f"{protocol.training}: give another --out, or --fresh to discard them")
+    old, reference = stored["track"], protocol.track
     if old == reference:
         return
     if Path(old).suffix in (".yaml", ".yml") and Path(reference).suffix in (".yaml", ".yml"):
@@ -181,7 +200,7 @@ def _start_step(root: Path, run: Run, steps: int) -> int:
 
 def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
     """The training config of `run`, trained to step `until`; its track resolves from the results folder."""
-    config = TrainConfig()
+    config = apply_settings(TrainConfig(), protocol.training)
     config.env.task, config.env.track, config.env.simulator, config.env.seed = (
         run.task, protocol.track, run.simulator, run.seed)
     config.collector.steps, config.collector.warmup_steps = until, protocol.warmup_steps
@@ -189,6 +208,14 @@ def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
     # Short runs still checkpoint a few times, so an interrupted protocol loses little.
     config.logging.checkpoint_every = min(config.logging.checkpoint_every, max(1_000, protocol.steps // 5))
     return config
+
+
+def check_protocol(protocol: Protocol) -> None:
+    """Fails before any work unless each of the protocol's simulators builds its tasks with its settings (the
+    MuJoCo car refuses a preset whose car carries no load on an axle, as paper_code's)."""
+    for simulator in protocol.simulators:
+        config = run_config(protocol, Run(protocol.tasks[0], protocol.seeds[0], simulator), protocol.steps)
+        suite.load(config.env.task, **config.env.task_options())
 
 
 def train_runs(protocol: Protocol, group: tuple[Run, ...], resume: bool, until: int) -> list[dict]:
@@ -347,12 +374,14 @@ def evaluate_all(protocol: Protocol, root: Path, evaluations: list[Evaluation], 
 
 def evaluations(protocol: Protocol) -> list[Evaluation]:
     """Every evaluation of the protocol: both benchmarks in each of its simulators, and Benchmark 2 of every
-    agent in the simulators it did not train in (the transfer)."""
+    agent in the protocol's other simulators (the transfer)."""
     found: dict[str, Evaluation] = {}
 
     def add(folder: str, agent: str, simulator: str, obstacles: bool, run: Run | None):
         laps = protocol.laps_obstacles if obstacles else protocol.laps_no_obstacles
-        setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed)
+        # A baseline races in the protocol's preset, a trained agent in its run's own task.
+        preset = protocol.preset if run is None else None
+        setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed, preset=preset)
         found.setdefault(folder, Evaluation(folder, setup, laps, run))
 
     for simulator in protocol.simulators:
@@ -363,7 +392,7 @@ def evaluations(protocol: Protocol) -> list[Evaluation]:
         for obstacles in (False, True):
             bench = "benchmark2" if obstacles else "benchmark1"
             add(f"eval/{run.simulator}/{bench}/{run.task}/seed{run.seed}", run.key, run.simulator, obstacles, run)
-        for simulator in suite.SIMULATORS:
+        for simulator in protocol.simulators:
             if simulator != run.simulator:
                 add(f"eval/transfer/{run.simulator}_to_{simulator}/{run.task}/seed{run.seed}",
                     run.key, simulator, True, run)
@@ -409,7 +438,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
         for name in ("runs", "eval", "protocol.json"):
             path = out / name
             shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
-    _check_same_track(out, protocol.track)
+    _check_same_runs(out, protocol)
     out.mkdir(parents=True, exist_ok=True)
     stored = {**dataclasses.asdict(protocol), "track_sha256": track_digest(protocol.track, out)}
     write_atomic(out / "protocol.json", json.dumps(stored, indent=2) + "\n")
@@ -459,13 +488,14 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
                                          f"{', obstacles' if obstacles else ''})", speed_range=speeds)
         plots.save(ax, figures / f"trajectory_{run.simulator}_{run.task}_{'obstacles' if obstacles else 'clear'}.png")
 
-    # Every agent also races in the simulators it did not train in: the sim-to-sim transfer.
-    transfer = {(e.setup.agent, e.setup.simulator): episodes_of[e.folder]
-                for e in todo if e.run is not None and e.setup.obstacles}
-    cells = transfer_matrix(transfer, {run.key: run.simulator for run in trained})
-    write_atomic(out / "transfer.md", tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
-    tables.write_csv(cells, out / "transfer.csv")
-    summary["transfer"] = cells
+    # Every agent also races in the protocol's simulators it did not train in: the sim-to-sim transfer.
+    if len(protocol.simulators) > 1:
+        transfer = {(e.setup.agent, e.setup.simulator): episodes_of[e.folder]
+                    for e in todo if e.run is not None and e.setup.obstacles}
+        cells = transfer_matrix(transfer, {run.key: run.simulator for run in trained})
+        write_atomic(out / "transfer.md", tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
+        tables.write_csv(cells, out / "transfer.csv")
+        summary["transfer"] = cells
 
     task = best_task(summary["tables"][f"{protocol.simulators[0]}_benchmark2"], protocol.tasks)
     if task is not None:

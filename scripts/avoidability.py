@@ -22,7 +22,7 @@ from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation.avoidability import avoidability, crash_causes
-from f1tenth_mj.evaluation.learning_curve import checkpoint_in_its_task
+from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
 from f1tenth_mj.presets import PRESETS
 
 
@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> None:
             args.run, args.step = _run_checkpoint(args.agent)
             env = json.loads((args.run / "config.json").read_text())["env"]
             args.task, args.track, args.preset = env["task"], env["track"], env.get("preset", args.preset)
+            args.simulator = env["simulator"]
             args.num_beams = [env["num_beams"]] if env.get("num_beams") else None
         args.track = track_argument(args.track, args.maps_dir)
         load_course(str(args.track))
@@ -57,7 +58,8 @@ def main(argv: list[str] | None = None) -> None:
                "avoidable_layouts": {str(r["num_beams"]): r["avoidable_layouts"] for r in results},
                "avoidable_layouts_grip": {str(r["num_beams"]): r["avoidable_layouts_grip"] for r in results}}
     if args.agent is not None:
-        causes = crash_causes(*checkpoint_in_its_task(args.run, args.step, args.seed), args.laps)
+        evaluator = Evaluator(Setup(f"{args.run}:{args.step}", str(args.track), args.simulator, True, args.seed))
+        causes = crash_causes(evaluator, args.laps)
         summary.update(agent=str(args.run), step=args.step, laps=args.laps, endings=causes)
     print(json.dumps(summary))
 

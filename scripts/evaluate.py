@@ -64,7 +64,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             spec.check()
         args.folder = ResultsFolder(args.out, dict(
             agents=args.agents, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
-            seed=args.seed, time_limit=args.time_limit, laps=args.laps))
+            seed=args.seed, time_limit=args.time_limit, preset=args.preset, laps=args.laps))
         args.folder.check(args.force)
         cli_errors.check_writable(args.out)
     return args

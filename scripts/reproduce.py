@@ -3,6 +3,11 @@
     python scripts/reproduce.py --quick --out results/quick                       # minutes, built-in track
     python scripts/reproduce.py --track ../shared/maps/porto/porto.yaml --out results/porto   # the full protocol
     python scripts/reproduce.py --track ... --out results/porto --engine ray --address auto   # on a Ray cluster
+    python scripts/reproduce.py --track ... --out results/porto --simulators kinematic --preset paper_code \
+        --exploration-kind ou --exploration-noise 0.3 --warmup-policy actor   # in the authors' environment
+
+Every training setting of scripts/train.py besides a run's identity and length is a flag here too, applied to
+every run (and recorded in protocol.json); the baselines race in the runs' --preset.
 
 Rerunning after an interruption skips what is finished and continues what is not; nothing is deleted
 unless --fresh. The summary JSON is printed last.
@@ -23,9 +28,9 @@ from f1tenth_mj import cli_errors  # noqa: E402
 from f1tenth_mj.assets import track_argument  # noqa: E402
 from f1tenth_mj.cli import HelpFormatter  # noqa: E402
 from f1tenth_mj.engines import ENGINES  # noqa: E402
-from f1tenth_mj.envs import load_course  # noqa: E402
-from f1tenth_mj.experiments import Protocol, readme_tables, reproduce  # noqa: E402
+from f1tenth_mj.experiments import PROTOCOL_SETTINGS, Protocol, check_protocol, readme_tables, reproduce  # noqa: E402
 from f1tenth_mj.readme import check_block, replace_block  # noqa: E402
+from f1tenth_mj.rl.config import add_config_flags, given_flags  # noqa: E402
 from f1tenth_mj.sim import SIMULATORS  # noqa: E402
 
 
@@ -52,6 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--address", help="Ray cluster to join with --engine ray: auto or HOST:PORT (default: start one here)")
     parser.add_argument("--fresh", action="store_true", help="discard the runs and evaluations in --out and start over")
     parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's results block")
+    add_config_flags(parser, exclude=PROTOCOL_SETTINGS)
     args = parser.parse_args(argv)
     if args.track is None and not args.quick:
         parser.error("give --track MAP_OR_NAME, or --quick for the built-in oval_small")
@@ -61,7 +67,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         if args.track is not None:
             args.track = track_argument(args.track, args.maps_dir)
         args.protocol = protocol_from_flags(args)
-        load_course(args.protocol.track)
+        check_protocol(args.protocol)
         if args.readme:
             check_block(args.readme, "results")
         cli_errors.check_writable(args.out)
@@ -74,7 +80,8 @@ def protocol_from_flags(args) -> Protocol:
     overrides = {name: getattr(args, name) for name in
                  ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
                  if getattr(args, name) is not None}
-    return dataclasses.replace(protocol, **{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+    return dataclasses.replace(protocol, **overrides, training=given_flags(args))
 
 
 def main(argv=None) -> dict:

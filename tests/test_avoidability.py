@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from f1tenth_mj.envs import load_course
-import tasks
+from f1tenth_mj.evaluation import benchmark
 from f1tenth_mj.evaluation.avoidability import CRASH_CAUSES, Sight, clearing_shift, crash_causes, swerve_travel
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.vehicle import VehicleParams
@@ -55,8 +55,8 @@ def test_a_square_on_the_line_needs_a_shift_of_about_its_half_side_and_the_car_h
 
 
 def test_pure_pursuit_alone_crashes_into_squares_on_its_line_and_never_into_a_wall():
-    env = tasks.load("cth_mincurve", track="oval_small", simulator="kinematic", obstacles=True, seed=3)
-    endings = crash_causes(env, lambda observation: np.zeros(1, np.float32), 20)
+    evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", "kinematic", True, 3))
+    endings = crash_causes(evaluator, 20)
     assert sum(endings.values()) == 20 and set(endings) == set(CRASH_CAUSES)
     # Steering nowhere but along the racing line (cutting it by a few cm in bends), it meets the squares the
     # line runs through, and never a wall.

@@ -112,6 +112,38 @@ def test_trained_agent_is_evaluated_like_the_baselines(run_dir):
         AgentSpec.parse(f"{run_dir}:999").checkpoint_file()
 
 
+def test_benchmark_episodes_are_the_agents_own_task_episodes(run_dir, tmp_path):
+    """One evaluation path: an agent trained in a preset races its run's task, obstacle rule and lap rule included."""
+    import tasks
+    from f1tenth_mj.evaluation.paper_agents import run_laps
+
+    run = tmp_path / "paper_code_run"
+    shutil.copytree(run_dir, run)
+    config = json.loads((run / "config.json").read_text())
+    config["env"]["preset"] = "paper_code"
+    (run / "config.json").write_text(json.dumps(config))
+    evaluator = benchmark.Evaluator(_setup(str(run)))
+    assert evaluator.env.task.preset.name == "paper_code" and evaluator.env.task.start == "line"
+    episodes = [evaluator.episode(i) for i in range(3)]
+
+    env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", preset="paper_code", start="line")
+    policy = AgentSpec.parse(str(run)).policy()
+    for episode in episodes:
+        env.task.seed_episode([3, episode.episode])
+        (lap,) = run_laps(env, policy, 1)
+        assert (lap.outcome, lap.obstacles) == (episode.outcome, episode.num_obstacles)
+        assert np.isclose(lap.lap_time, episode.lap_time, equal_nan=True)
+
+
+def test_a_baseline_races_in_the_preset_given_with_its_follower():
+    evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", TRACK, "kinematic", True, 0, preset="paper_code"))
+    assert evaluator.env.task.preset.name == "paper_code"
+    assert evaluator.time_limit == 50.0  # the preset's, not the testbed's three planned laps
+    obstacles = evaluator.obstacles(0)
+    assert 1 <= len(obstacles) <= 6 and np.all(obstacles[:, 2] == 0)  # the authors' axis-aligned squares
+    assert benchmark.Evaluator(_setup("pure_pursuit")).env.task.preset.name == "testbed"
+
+
 def test_bad_agent_name_is_refused():
     with pytest.raises(ValueError, match="no_such_agent"):
         AgentSpec.parse("no_such_agent")

@@ -8,7 +8,8 @@ import shutil
 import pytest
 
 from f1tenth_mj.assets import TRACKS_DIR
-from f1tenth_mj.experiments import Protocol, best_task, fastest_task, readme_tables, reproduce, runs
+from f1tenth_mj.experiments import (Protocol, best_task, evaluations, fastest_task, readme_tables, reproduce, run_config,
+                                  runs)
 from f1tenth_mj.readme import replace_block
 from f1tenth_mj.rl import checkpoint
 
@@ -110,7 +111,7 @@ def test_longer_training_resumes_and_redoes_only_its_evaluations(tiny, tmp_path)
     assert steps[: len(first)] == first and steps[-1] >= 250  # resumed: the old checkpoints are still there
     assert baseline.stat().st_mtime_ns == baseline_mtime
     # The trained agent's three evaluations start again for its new checkpoint, the baselines' do not.
-    assert any(line.endswith(f" {1 + 3 + 3} episodes to run in 3 units") for line in lines)
+    assert any(line.endswith(f" {1 + 3} episodes to run in 2 units") for line in lines)
     record = json.loads((copy / "eval" / "kinematic" / "benchmark2" / "cth_mincurve" / "seed0" / "evaluation.json").read_text())
     assert record["checkpoint"]["step"] == steps[-1]
 
@@ -122,8 +123,8 @@ def test_more_laps_run_only_the_new_episodes(tiny, tmp_path):
     rows = copy / "eval" / "kinematic" / "benchmark2" / "follow_the_gap" / "episodes.json"
     kept = json.loads(rows.read_text())
     lines = rerun(dataclasses.replace(protocol, laps_obstacles=5), copy)
-    # Two new episodes for each of the three Benchmark 2 evaluations (baseline, agent at home, agent transferred).
-    assert any(line.endswith(" 6 episodes to run in 3 units") for line in lines)
+    # Two new episodes for each of the two Benchmark 2 evaluations (the baseline, the agent).
+    assert any(line.endswith(" 4 episodes to run in 2 units") for line in lines)
     assert json.loads(rows.read_text())[:3] == kept and len(json.loads(rows.read_text())) == 5
     assert "Benchmark 2 5 laps per agent" in (copy / "README.md").read_text()
 
@@ -233,3 +234,35 @@ def test_interrupted_evaluation_keeps_its_finished_episodes(tiny, tmp_path):
     lines = rerun(protocol, copy)
     assert any(line.endswith(" 1 episodes to run in 1 units") for line in lines)
     assert json.loads(rows.read_text()) == full
+
+
+def test_agents_transfer_to_the_protocols_other_simulators_only():
+    def transfers(simulators):
+        return sorted(e.folder for e in evaluations(tiny_protocol(simulators=simulators)) if "/transfer/" in e.folder)
+
+    assert transfers(("kinematic",)) == []  # a preset may be for one simulator (paper_code's car is a point)
+    assert transfers(("kinematic", "mujoco")) == ["eval/transfer/kinematic_to_mujoco/cth_mincurve/seed0",
+                                                  "eval/transfer/mujoco_to_kinematic/cth_mincurve/seed0"]
+
+
+def test_baselines_race_in_the_protocols_preset_and_agents_in_their_own():
+    protocol = tiny_protocol(training={"env.preset": "paper_code", "optim.exploration_kind": "ou"})
+    presets = {e.folder: e.setup.preset for e in evaluations(protocol)}
+    assert presets["eval/kinematic/benchmark2/follow_the_gap"] == "paper_code"
+    assert presets["eval/kinematic/benchmark2/cth_mincurve/seed0"] is None  # its run's config.json says
+
+
+def test_training_settings_are_checked_and_kept_to_the_protocols_own():
+    with pytest.raises(ValueError, match="optim.no_such_setting"):
+        tiny_protocol(training={"optim.no_such_setting": 1})
+    with pytest.raises(ValueError, match="env.seed"):
+        tiny_protocol(training={"env.seed": 3})
+
+
+def test_every_run_trains_with_the_protocols_settings_and_another_setting_is_refused(tiny):
+    protocol, out, _ = tiny
+    changed = dataclasses.replace(protocol, training={"env.preset": "paper_code", "optim.exploration_kind": "ou"})
+    config = run_config(changed, runs(changed)[0], changed.steps)
+    assert (config.env.preset, config.optim.exploration_kind, config.env.task) == ("paper_code", "ou", "cth_mincurve")
+    with pytest.raises(ValueError, match="trained with the settings"):
+        reproduce(changed, out, log=lambda _: None)

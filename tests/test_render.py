@@ -18,7 +18,8 @@ FPS = 10
 
 @pytest.mark.parametrize("simulator, camera", [("kinematic", "both"), ("mujoco", "chase")])
 def test_short_episode_renders_to_a_valid_video(tmp_path, simulator, camera):
-    evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", simulator, True, 0, time_limit=1.5))
+    # Seed 1: episode 0's squares leave pure pursuit's first 1.5 s clear.
+    evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", simulator, True, 1, time_limit=1.5))
     path = tmp_path / "lap.mp4"
     frames, outcome = render.render_episode(evaluator, path, camera=camera, width=96, height=64, fps=FPS,
                                             rays=True, raceline=True)

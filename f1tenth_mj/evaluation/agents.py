@@ -1,8 +1,6 @@
-"""Drivers that the benchmarks evaluate alike: each maps a SimState to (speed, steering) references.
-
-An agent acts at the planner rate (every `SimConfig.planner_every` control steps). Names on the command
-line: `pure_pursuit` (the racing-line follower), `follow_the_gap`, or a training run directory, optionally
-`RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically.
+"""The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
+or a training run directory, optionally `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner
+deterministically. Every agent acts at the planner rate (every `SimConfig.planner_every` control steps).
 """
 
 from __future__ import annotations
@@ -10,82 +8,32 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Protocol
 
-from f1tenth_mj.envs import Course, make_planner
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
 from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
-from f1tenth_mj.planners.pure_pursuit import PurePursuit
 from f1tenth_mj.sim.base import SimConfig, SimState
-from f1tenth_mj.vehicle import VehicleParams
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
 
-LOOKAHEAD = 1.0
-"""Pure pursuit look-ahead (m): the tasks' path follower, so the baseline is the trained agents' own follower."""
 
+class Baseline:
+    """A baseline in the modification planner's seat of a task: it drives with its own references whatever the
+    action. `pure_pursuit` is the task's path follower unmodified (the trained agents' own follower, at its
+    speed), `follow_the_gap` the Follow-the-Gap method on the range readings."""
 
-class Agent(Protocol):
-    """A driver evaluated at the planner rate."""
+    def __init__(self, name: str, planner: ModificationPlanner):
+        if name not in BASELINES:
+            raise ValueError(f"unknown baseline {name!r}; choose one of {', '.join(BASELINES)}")
+        self.params = planner.params
+        self.follow, self.observe = planner.follow, planner.observe
+        self._gap = FollowTheGap(planner.config, planner.params) if name == "follow_the_gap" else None
 
-    def reset(self) -> None:
-        """Forgets everything of the previous episode."""
-
-    def act(self, state: SimState) -> tuple[float, float]:
-        """The (speed, steering) references for this state."""
-
-
-def _pure_pursuit(course: Course, params: VehicleParams) -> PurePursuit:
-    return PurePursuit(course.mincurve, params.wheelbase, lookahead=LOOKAHEAD, max_steering=params.max_steering)
-
-
-class PurePursuitAgent:
-    """Pure pursuit on the course's minimum-curvature racing line with its speed profile."""
-
-    def __init__(self, course: Course, params: VehicleParams):
-        self.follower = _pure_pursuit(course, params)
-
-    def reset(self) -> None:
-        """Pure pursuit keeps no state between decisions."""
-
-    def act(self, state: SimState) -> tuple[float, float]:
-        """Pure pursuit's references."""
-        speed, steering = self.follower(state)
+    def references(self, follower_refs, action, state: SimState) -> tuple[float, float]:
+        """The baseline's (speed, steering) references for this state; the action is ignored."""
+        speed, steering = follower_refs if self._gap is None else self._gap(state)
         return float(speed), float(steering)
-
-
-class FollowTheGapAgent:
-    """The Follow-the-Gap method on the range readings."""
-
-    def __init__(self, config: SimConfig, params: VehicleParams):
-        self.planner = FollowTheGap(config, params)
-
-    def reset(self) -> None:
-        """Follow-the-Gap keeps no state between decisions."""
-
-    def act(self, state: SimState) -> tuple[float, float]:
-        """Follow-the-Gap's references."""
-        speed, steering = self.planner(state)
-        return float(speed), float(steering)
-
-
-class PolicyAgent:
-    """The modification planner driven by a trained actor without exploration noise."""
-
-    def __init__(self, planner: ModificationPlanner, policy):
-        self.planner = planner
-        self.policy = policy
-
-    def reset(self) -> None:
-        """The actor is a feed-forward network: nothing to forget."""
-
-    def act(self, state: SimState) -> tuple[float, float]:
-        """Pure pursuit's references with the actor's steering correction."""
-        follower_refs = self.planner.follow(state)
-        action = self.policy(self.planner.observe(state, follower_refs))
-        return self.planner.references(follower_refs, action, state)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,11 +108,6 @@ class AgentSpec:
         """The preset the agent trained under (the testbed for a baseline or a run from before presets)."""
         return get_preset(self.env().get("preset", DEFAULT_PRESET))
 
-    def speed_rule(self) -> str | None:
-        """The speed rule the agent trained with (None: its preset's)."""
-        rule = self.env().get("speed_rule", "preset")
-        return None if rule == "preset" else rule
-
     def sim_config(self) -> SimConfig:
         """The simulator settings the agent expects: its preset's, reading as many beams as it was trained with."""
         config = self.preset().sim
@@ -175,23 +118,14 @@ class AgentSpec:
         meta = checkpoint.load_checkpoint(self.checkpoint_file(), self.run_meta())["meta"]
         return dataclasses.replace(config, num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
 
+    def policy(self):
+        """The run's deterministic actor, driving a task from its observations (checkpoint.Policy)."""
+        from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
+
+        return checkpoint.load_policy(self.checkpoint_file(), self.run_meta())
+
     def check(self) -> None:
         """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against
         config.json), so that a foreign checkpoint is never evaluated under the run's name."""
         if self.run_dir is not None:
             self.sim_config()
-
-
-def make_agent(spec: AgentSpec, course: Course, params: VehicleParams, config: SimConfig) -> Agent:
-    """The agent a spec names, on this course."""
-    if spec.name == "pure_pursuit":
-        return PurePursuitAgent(course, params)
-    if spec.name == "follow_the_gap":
-        return FollowTheGapAgent(config, params)
-    import torch  # noqa: PLC0415
-    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
-
-    # A 2 x 200 network on one observation: more threads only add overhead (and workers share the cores).
-    torch.set_num_threads(1)
-    planner = make_planner(course, spec.preset(), params, config, speed_rule=spec.speed_rule())
-    return PolicyAgent(planner, checkpoint.load_policy(spec.checkpoint_file(), spec.run_meta()))

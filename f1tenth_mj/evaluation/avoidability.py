@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 import tasks
-from f1tenth_mj.evaluation.paper_agents import run_laps
 from f1tenth_mj.sim.kinematic import BatchedKinematic, kinematic_step
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -148,20 +147,20 @@ CRASH_CAUSES = ("completed", "square_on_line", "square_off_line", "wall", "timeo
 round), into a square the line clears, into a wall, a timeout, a physics failure."""
 
 
-def crash_causes(env, agent, laps: int) -> dict[str, int]:
-    """How `laps` episodes of a task (with obstacles) driven by agent (observation -> action) end (CRASH_CAUSES).
-    A crash is the nearest square's when the car's centre is within the square's half diagonal and the car's
-    half length of it, else the wall's."""
-    sim, course = env.physics.sim, env.task.course
-    size, params = sim.config.obstacle_size, sim.params
+def crash_causes(evaluator, laps: int) -> dict[str, int]:
+    """How the episodes 0..laps-1 of a benchmark evaluation with obstacles (`benchmark.Evaluator`) end
+    (CRASH_CAUSES). A crash is the nearest square's when the car's centre is within the square's half diagonal
+    and the car's half length of it, else the wall's."""
+    task, course = evaluator.env.task, evaluator.course
+    size, params = evaluator.config.obstacle_size, evaluator.params
     reach = size / math.sqrt(2) + params.length / 2
     counts = dict.fromkeys(CRASH_CAUSES, 0)
-    for _ in range(laps):
-        (lap,) = run_laps(env, agent, 1)  # the episode's last state stays in the task and simulator
-        cause = lap.outcome
+    for index in range(laps):
+        episode = evaluator.episode(index)
+        cause = episode.outcome
         if cause == "crashed":
-            squares = np.asarray(env.task.obstacle_positions).reshape(-1, 3)
-            distances = np.hypot(*(squares[:, :2] - np.asarray(sim.state.pose[:2])).T)
+            squares = np.asarray(task.obstacle_positions).reshape(-1, 3)
+            distances = np.hypot(squares[:, 0] - episode.x, squares[:, 1] - episode.y)
             near = int(np.argmin(distances)) if len(squares) else None
             if near is None or distances[near] > reach:
                 cause = "wall"
@@ -170,4 +169,3 @@ def crash_causes(env, agent, laps: int) -> dict[str, int]:
                 cause = "square_on_line" if on_line else "square_off_line"
         counts[cause] += 1
     return counts
-

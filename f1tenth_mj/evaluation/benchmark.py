@@ -1,7 +1,8 @@
-"""The paper's benchmarks: N laps of one agent, each from the start pose at rest, every episode accounted for.
+"""The paper's benchmarks: N laps of one agent in its task, each from the start line at rest, every episode
+accounted for.
 
-Episode n of an evaluation seeded S draws its obstacles from `np.random.default_rng([S, n])`, so the results
-do not depend on how the episodes are spread over worker processes.
+Episode n of an evaluation seeded S draws its obstacles from the seed [S, n] (`RacingTask.seed_episode`), so
+the results do not depend on how the episodes are spread over worker processes.
 """
 
 from __future__ import annotations
@@ -15,18 +16,16 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
-from f1tenth_mj.envs import Course, load_course
-from f1tenth_mj.evaluation.agents import Agent, AgentSpec, make_agent
+from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course
+from f1tenth_mj.evaluation.agents import AgentSpec, Baseline
+from f1tenth_mj.presets import PRESETS
 from f1tenth_mj.processes import worker_pool
-from f1tenth_mj.sim import SIMULATORS, make_simulator
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
-from f1tenth_mj.sim.obstacles import sample_obstacles
-from f1tenth_mj.vehicle import VehicleParams
-
-OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
-"""How an episode ends; exactly one per episode."""
+from f1tenth_mj.rl.config import EnvConfig
+from f1tenth_mj.sim import SIMULATORS
+from f1tenth_mj.sim.base import SimState, Simulator
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,61 +87,6 @@ class _Recorder:
         self.speeds.append(state.speed)
 
 
-def default_time_limit(course: Course) -> float:
-    """Three planned lap times plus 5 s: the tasks' own episode limit."""
-    return 3.0 * course.mincurve.lap_time + 5.0
-
-
-def episode_obstacles(course: Course, config: SimConfig, seed: int, episode: int, enabled: bool) -> np.ndarray:
-    """The obstacles of episode `episode` of an evaluation seeded `seed` (none when disabled)."""
-    if not enabled:
-        return np.zeros((0, 3))
-    rng = np.random.default_rng([seed, episode])
-    low, high = config.num_obstacles
-    count = int(rng.integers(low, high + 1))
-    return sample_obstacles(course.track, rng, count, size=config.obstacle_size)
-
-
-def outcome_of(state: SimState, time_limit: float) -> str | None:
-    """How the episode ended at this state, or None while it goes on."""
-    if state.physics_failure:
-        return "physics_failure"
-    if state.crashed:
-        return "crashed"
-    if state.laps >= 1:
-        return "completed"
-    if state.time >= time_limit - 1e-9:
-        return "timeout"
-    return None
-
-
-def run_episode(
-    sim: Simulator,
-    agent: Agent,
-    obstacles: np.ndarray,
-    time_limit: float,
-    on_step: Callable[[Simulator, SimState], None] | None = None,
-) -> tuple[str, SimState]:
-    """Drives one episode from the start pose at rest to its end; `on_step(sim, state)` sees every control step."""
-    state = sim.reset(obstacles=obstacles)
-    agent.reset()
-    every = sim.config.planner_every
-    if on_step is not None:
-        on_step(sim, state)
-    while (outcome := outcome_of(state, time_limit)) is None:
-        speed, steering = agent.act(state)
-        if on_step is None:
-            state = sim.step(speed, steering, n_steps=every)
-            continue
-        # One control step at a time for the callback; the references are held exactly as n_steps holds them.
-        for _ in range(every):
-            state = sim.step(speed, steering)
-            on_step(sim, state)
-            if state.crashed or state.physics_failure:
-                break
-    return outcome, state
-
-
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """Everything a worker needs to rebuild the evaluation: picklable, so it crosses process boundaries."""
@@ -158,11 +102,14 @@ class Setup:
     seed: int
     """Seed of the episodes' obstacles."""
     time_limit: float | None = None
-    """Episode time limit (s); None: default_time_limit."""
+    """Episode time limit (s); None: the task's (its preset's, else three planned lap times plus 5 s)."""
+    preset: str | None = None
+    """Preset to race in (presets.PRESETS); None: a trained agent's own, the testbed for a baseline."""
 
 
 def add_setup_flags(parser) -> None:
-    """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed, --time-limit."""
+    """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed,
+    --time-limit, --preset."""
     parser.add_argument("--track", required=True, help="built-in track name, map name (see --maps-dir) or map YAML path")
     cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
@@ -170,46 +117,74 @@ def add_setup_flags(parser) -> None:
     parser.add_argument("--seed", type=cli_errors.nonnegative_int, default=0, help="seed of the episodes' obstacles")
     parser.add_argument("--time-limit", type=cli_errors.positive_float, default=None,
                         help="episode time limit (s); default the tasks'")
+    parser.add_argument("--preset", choices=PRESETS, default=None,
+                        help="preset to race in (default: a trained agent's own; the testbed for a baseline)")
 
 
 def setup_from_flags(agent: str, args) -> Setup:
     """The Setup of an agent from the flags of add_setup_flags (a map name becomes its YAML path)."""
-    return Setup(agent, track_argument(args.track, args.maps_dir), args.simulator, args.obstacles, args.seed, args.time_limit)
+    return Setup(agent, track_argument(args.track, args.maps_dir), args.simulator, args.obstacles, args.seed,
+                 args.time_limit, args.preset)
 
 
 class Evaluator:
-    """One simulator and one agent on one course, built once and run for many episodes."""
+    """One agent in its task on one course, built once and run for many episodes.
 
-    def __init__(self, setup: Setup, params: VehicleParams | None = None):
+    A trained agent races in its run's own task (preset, speed rule, beams; its reward unused), a baseline in
+    the default task of `Setup.preset` with its references in the modification planner's seat: the same
+    obstacles, crash test, lap rule and time limit as training. Every episode starts on the start line.
+    """
+
+    def __init__(self, setup: Setup):
         if setup.simulator not in SIMULATORS:
             raise ValueError(f"unknown simulator {setup.simulator!r}; choose one of {', '.join(SIMULATORS)}")
         self.setup = setup
         spec = AgentSpec.parse(setup.agent)
-        self.params = params or spec.preset().vehicle
-        self.config = spec.sim_config()
-        self.course = load_course(setup.track, self.params)
-        self.sim = make_simulator(setup.simulator, self.course.track, self.params, self.config)
-        self.agent = make_agent(spec, self.course, self.params, self.config)
-        self.time_limit = setup.time_limit or default_time_limit(self.course)
-        if not self.time_limit > 0:
-            raise ValueError(f"time_limit must be positive, got {setup.time_limit!r}")
+        env = EnvConfig(**spec.env()) if spec.run_dir else EnvConfig()
+        options = {**env.task_options(), "track": setup.track, "simulator": setup.simulator,
+                   "obstacles": setup.obstacles, "start": "line"}
+        if setup.preset is not None:
+            options["preset"] = setup.preset
+        if setup.time_limit is not None:
+            options["time_limit"] = setup.time_limit
+        if spec.run_dir is not None:
+            options["num_beams"] = spec.sim_config().num_beams  # as many as the actor reads
+        self.env = suite.load(env.task, **options)
+        task, self.sim = self.env.task, self.env.physics.sim
+        self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
+        if spec.run_dir is None:
+            task.planner = Baseline(spec.name, task.planner)
+            self.policy = lambda observation: np.zeros(1, np.float32)
+        else:
+            self.policy = spec.policy()
 
-    def obstacles(self, episode: int) -> np.ndarray:
-        """The obstacles of an episode."""
-        return episode_obstacles(self.course, self.config, self.setup.seed, episode, self.setup.obstacles)
+    def obstacles(self, index: int) -> np.ndarray:
+        """The obstacles of episode `index`."""
+        self.env.task.seed_episode([self.setup.seed, index])
+        return self.env.task.draw_episode(self.env.physics)[1]
 
     def episode(self, index: int, on_step: Callable[[Simulator, SimState], None] | None = None) -> Episode:
-        """Runs episode `index`."""
-        obstacles = self.obstacles(index)
-        outcome, state = run_episode(self.sim, self.agent, obstacles, self.time_limit, on_step)
+        """Runs episode `index`; `on_step(sim, state)` sees its every control step, from the start."""
+        physics = self.env.physics
+        self.env.task.seed_episode([self.setup.seed, index])
+        physics.on_step = on_step
+        try:
+            timestep = self.env.reset()
+            if on_step is not None:
+                on_step(self.sim, physics.state)
+            while not timestep.last():
+                timestep = self.env.step(self.policy(timestep.observation))
+        finally:
+            physics.on_step = None
+        outcome, state = episode_outcome(timestep.observation), physics.state
         return Episode(
             agent=self.setup.agent,
             episode=index,
             outcome=outcome,
-            lap_time=float(state.lap_times[0]) if outcome == "completed" else float("nan"),
+            lap_time=float(timestep.observation["lap_time"][0]) if outcome == "completed" else float("nan"),
             time=float(state.time),
             progress=float(state.progress / self.course.track.length),
-            num_obstacles=len(obstacles),
+            num_obstacles=len(self.env.task.obstacle_positions),
             x=float(state.pose[0]),
             y=float(state.pose[1]),
         )
@@ -218,7 +193,8 @@ class Evaluator:
         """Episode `index` again, recorded at the control rate."""
         recorder = _Recorder()
         outcome = self.episode(index, on_step=recorder).outcome
-        return Trajectory(np.array(recorder.poses), np.array(recorder.speeds), self.obstacles(index), outcome)
+        return Trajectory(np.array(recorder.poses), np.array(recorder.speeds), self.env.task.obstacle_positions.copy(),
+                          outcome)
 
 
 _WORKER: Evaluator | None = None

@@ -25,10 +25,9 @@ import numpy as np  # noqa: E402
 
 import concurrent.futures  # noqa: E402
 
-import tasks  # noqa: E402
-from f1tenth_mj.evaluation.paper_agents import run_laps, summary  # noqa: E402
-from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
+from f1tenth_mj.evaluation import benchmark  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
+from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.plots import legend_below  # noqa: E402
 from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
 from f1tenth_mj.processes import worker_pool  # noqa: E402
@@ -63,23 +62,15 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def checkpoint_in_its_task(run: Path, step: int, seed: int):
-    """(the run's own task with obstacles from the start line, seeded `seed`; its checkpoint's deterministic actor)."""
-    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
-
-    env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
-    options = {**env_cfg.task_options(), "obstacles": True, "seed": seed, "start": "line"}
-    return tasks.load(env_cfg.task, **options), checkpoint.load_policy(checkpoint.checkpoint_path(run, step))
-
-
 def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
-    """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task."""
-    env, policy = checkpoint_in_its_task(run, step, seed)
+    """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task (the
+    benchmark's episodes 0..laps-1 of seed `seed`)."""
     env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
-    result = summary(run_laps(env, policy, laps))
+    setup = benchmark.Setup(f"{run}:{step}", env_cfg.track, env_cfg.simulator, True, seed)
+    result = benchmark.summarize(benchmark.evaluate(setup, laps, workers=1))
     return {
         "run": str(run), "task": env_cfg.task, "seed": env_cfg.seed, "simulator": env_cfg.simulator, "step": step,
-        "laps": laps, "completion_rate": result["completion"] / 100, "mean_laptime_s": result["lap_time"],
+        "laps": laps, "completion_rate": result["completion_rate"], "mean_laptime_s": result["mean_laptime_s"],
     }  # fmt: skip
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 import tasks
+from f1tenth_mj.envs import OUTCOMES, episode_outcome
 from f1tenth_mj.planners.waypoint_follower import Waypoints
 
 AGENTS = {
@@ -150,14 +151,7 @@ def run_laps(env, agent, laps: int) -> list[Lap]:
         while not timestep.last():
             timestep = env.step(agent(timestep.observation))
         observation = timestep.observation
-        if observation["physics_failure"][0]:
-            outcome = "physics_failure"
-        elif observation["lap_complete"][0]:
-            outcome = "completed"
-        elif observation["crashed"][0]:
-            outcome = "crashed"
-        else:
-            outcome = "timeout"
+        outcome = episode_outcome(observation)
         lap_time = float(observation["lap_time"][0]) if outcome == "completed" else float("nan")
         results.append(Lap(outcome, lap_time, len(env.task.obstacle_positions)))
     return results
@@ -167,7 +161,7 @@ def summary(laps: list[Lap]) -> dict:
     """Completion (%), mean lap time (s) of the completed laps (None without any), counts of each outcome and
     mean obstacles: plain JSON values."""
     times = [lap.lap_time for lap in laps if lap.outcome == "completed"]
-    outcomes = {kind: sum(lap.outcome == kind for lap in laps) for kind in ("completed", "crashed", "timeout", "physics_failure")}
+    outcomes = {kind: sum(lap.outcome == kind for lap in laps) for kind in OUTCOMES}
     return dict(
         laps=len(laps),
         completion=100.0 * len(times) / len(laps) if laps else None,

@@ -183,7 +183,10 @@ class Policy:
 
 
 def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
-    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint)."""
+    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint).
+    Sets torch to one thread: a 2 x 200 network on one observation only pays for more (and evaluation workers
+    share the cores)."""
+    torch.set_num_threads(1)
     state = load_checkpoint(path, expected_meta)
     meta = state["meta"]
     network = NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])

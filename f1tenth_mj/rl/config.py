@@ -227,12 +227,15 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """One flag per config field (--task, --warmup-steps, --obstacles/--no-obstacles, ...), absent unless given."""
+def add_config_flags(parser: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
+    """One flag per config field (--task, --warmup-steps, --obstacles/--no-obstacles, ...), absent unless given;
+    none for the fields named in `exclude` ("section.field")."""
     for section in dataclasses.fields(TrainConfig):
         group = parser.add_argument_group(section.name)
         docs = field_docs(section.default_factory)
         for field in dataclasses.fields(section.default_factory):
+            if f"{section.name}.{field.name}" in exclude:
+                continue
             flag = "--" + field.name.replace("_", "-")
             default = field.default
             kwargs = dict(
@@ -249,11 +252,22 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
                 group.add_argument(flag, type=type(default), **kwargs)
 
 
+def given_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The config fields given on the command line, by "section.field"."""
+    return {key: value for key, value in vars(args).items() if "." in key}
+
+
+def apply_settings(config: TrainConfig, settings: dict[str, Any]) -> TrainConfig:
+    """The config with `settings` ("section.field": value) applied; an unknown name raises ValueError naming it."""
+    data = config.to_dict()
+    for key, value in settings.items():
+        section, _, name = key.partition(".")
+        if section not in data or name not in data[section]:
+            raise ValueError(f"unknown training setting {key!r}; settings are named section.field, e.g. optim.batch_size")
+        data[section][name] = value
+    return TrainConfig.from_dict(data)
+
+
 def apply_flags(config: TrainConfig, args: argparse.Namespace) -> TrainConfig:
     """The config with every flag given on the command line applied."""
-    data = config.to_dict()
-    for key, value in vars(args).items():
-        if "." in key:
-            section, name = key.split(".")
-            data[section][name] = value
-    return TrainConfig.from_dict(data)
+    return apply_settings(config, given_flags(args))
