@@ -50,6 +50,17 @@ def episode_outcome(observation) -> str:
     return "completed" if observation["lap_complete"][0] else "timeout"
 
 
+def reseed(rng: np.random.RandomState | np.random.Generator, seed_sequence: np.random.SeedSequence) -> None:
+    """Resets a task's numpy RandomState or Generator in place (others hold it) from a SeedSequence: how training
+    and evaluation seed episode n of seed S with SeedSequence([S, n]), whatever ran before it."""
+    if isinstance(rng, np.random.Generator):
+        rng.bit_generator.state = type(rng.bit_generator)(seed_sequence).state
+    elif isinstance(rng, np.random.RandomState):
+        rng.seed(seed_sequence.generate_state(4))
+    else:
+        raise ValueError(f"task randomness must be a numpy RandomState or Generator, got {type(rng).__name__}")
+
+
 STARTS = ("line", "random")
 """Where an episode starts: at rest on the start line, or at rest at a uniformly random arc length of the center
 line (a task also accepts a fixed (x, y, yaw) pose)."""
@@ -199,11 +210,6 @@ class RacingTask(base.Task):
         self._steering_ref = 0.0
         self._s_before = 0.0
         self._xy_before = np.zeros(2)
-
-    def seed_episode(self, seed) -> None:
-        """Draws the next episode's randomness (start, obstacles, range noise) from `seed` (anything
-        np.random.SeedSequence takes) whatever came before: how an evaluation seeds its episodes by index."""
-        self._random = np.random.RandomState(np.random.SeedSequence(seed).generate_state(4))
 
     def draw_episode(self, physics: RacingPhysics) -> tuple[tuple[float, float, float], np.ndarray]:
         """The next episode's start pose and (K, 3) obstacles, drawn from the task's randomness."""

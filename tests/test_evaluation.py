@@ -115,6 +115,7 @@ def test_trained_agent_is_evaluated_like_the_baselines(run_dir):
 def test_benchmark_episodes_are_the_agents_own_task_episodes(run_dir, tmp_path):
     """One evaluation path: an agent trained in a preset races its run's task, obstacle rule and lap rule included."""
     import tasks
+    from f1tenth_mj.envs import reseed
     from f1tenth_mj.evaluation.paper_agents import run_laps
 
     run = tmp_path / "paper_code_run"
@@ -129,7 +130,7 @@ def test_benchmark_episodes_are_the_agents_own_task_episodes(run_dir, tmp_path):
     env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", preset="paper_code", start="line")
     policy = AgentSpec.parse(str(run)).policy()
     for episode in episodes:
-        env.task.seed_episode([3, episode.episode])
+        reseed(env.task.random, np.random.SeedSequence([3, episode.episode]))
         (lap,) = run_laps(env, policy, 1)
         assert (lap.outcome, lap.obstacles) == (episode.outcome, episode.num_obstacles)
         assert np.isclose(lap.lap_time, episode.lap_time, equal_nan=True)

@@ -20,7 +20,7 @@ from f1tenth_mj.rl.factories import (
     make_population_loss,
 )
 from f1tenth_mj.planners.modification import policy_vector
-from f1tenth_mj.rl.population_env import reseed
+from f1tenth_mj.envs import reseed
 from f1tenth_mj.rl.replay import PopulationReplay
 from f1tenth_mj.rl.train import check_population, td3_update, train_population
 

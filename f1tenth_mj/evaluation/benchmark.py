@@ -1,7 +1,7 @@
 """The paper's benchmarks: N laps of one agent in its task, each from the start line at rest, every episode
 accounted for.
 
-Episode n of an evaluation seeded S draws its obstacles from the seed [S, n] (`RacingTask.seed_episode`), so
+Episode n of an evaluation seeded S draws its obstacles from the seed [S, n] (`envs.reseed`, as training seeds its episodes), so
 the results do not depend on how the episodes are spread over worker processes.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
-from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course
+from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
 from f1tenth_mj.evaluation.agents import AgentSpec, Baseline
 from f1tenth_mj.presets import PRESETS
 from f1tenth_mj.processes import worker_pool
@@ -160,13 +160,13 @@ class Evaluator:
 
     def obstacles(self, index: int) -> np.ndarray:
         """The obstacles of episode `index`."""
-        self.env.task.seed_episode([self.setup.seed, index])
+        reseed(self.env.task.random, np.random.SeedSequence([self.setup.seed, index]))
         return self.env.task.draw_episode(self.env.physics)[1]
 
     def episode(self, index: int, on_step: Callable[[Simulator, SimState], None] | None = None) -> Episode:
         """Runs episode `index`; `on_step(sim, state)` sees its every control step, from the start."""
         physics = self.env.physics
-        self.env.task.seed_episode([self.setup.seed, index])
+        reseed(self.env.task.random, np.random.SeedSequence([self.setup.seed, index]))
         physics.on_step = on_step
         try:
             timestep = self.env.reset()

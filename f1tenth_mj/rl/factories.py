@@ -26,9 +26,10 @@ from torchrl.modules import MLP, TanhModule, ValueOperator
 from torchrl.objectives import SoftUpdate, TD3Loss
 
 import tasks
+from f1tenth_mj.envs import reseed
 from f1tenth_mj.planners.modification import POLICY_KEYS
 from f1tenth_mj.rl.config import EnvConfig, NetworkConfig, OptimConfig
-from f1tenth_mj.rl.population_env import PopulationEnv, reseed
+from f1tenth_mj.rl.population_env import PopulationEnv
 from f1tenth_mj.rl.ensemble import ACTIVATION_CLASSES, make_population_actor, make_population_critic, set_member
 
 # What a transition needs for TD3; the status entries (crashed, lap_time, ...) stay out of the buffer.

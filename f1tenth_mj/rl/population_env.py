@@ -19,18 +19,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from f1tenth_mj.envs import STATUS_KEYS
+from f1tenth_mj.envs import STATUS_KEYS, reseed
 from f1tenth_mj.planners.modification import policy_vector
-
-
-def reseed(rng: np.random.RandomState | np.random.Generator, seed_sequence: np.random.SeedSequence) -> None:
-    """Reset a numpy RandomState or Generator in place from a SeedSequence."""
-    if isinstance(rng, np.random.Generator):
-        rng.bit_generator.state = type(rng.bit_generator)(seed_sequence).state
-    elif isinstance(rng, np.random.RandomState):
-        rng.seed(seed_sequence.generate_state(4))
-    else:
-        raise ValueError(f"task randomness must be a numpy RandomState or Generator, got {type(rng).__name__}")
 
 
 class PopulationEnv(EnvBase):
