@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from f1tenth_mj.processes import worker_pool
+from f1tenth_mj.processes import stop_pool, worker_pool
 
 ENGINES = ("local", "ray")
 """The engines `make_engine` knows, by name."""
@@ -86,10 +86,11 @@ class LocalEngine:
                 yield self._running.pop(future), future.result()
 
     def close(self) -> None:
-        """Stops the worker processes; units not started are dropped, running ones are waited for."""
+        """Ends the worker processes at once: unfinished units are dropped (an interrupted training unit
+        continues from its run's last intact checkpoint the next time), not waited for."""
         self._waiting.clear()
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            stop_pool(self._pool)
             self._pool = None
         self._running.clear()
 

@@ -40,3 +40,15 @@ def worker_pool(workers: int, start_method: str, initializer: Callable | None = 
     this process; `initializer(*initargs)` runs in each worker first, as ProcessPoolExecutor's."""
     context = multiprocessing.get_context(start_method)
     return concurrent.futures.ProcessPoolExecutor(workers, context, _start_worker, (initializer, initargs))
+
+
+def stop_pool(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Drops a pool's queued work and ends its workers at once, mid-task (shutdown alone waits for them)."""
+    processes = list((pool._processes or {}).values())  # no public way before Python 3.14; shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=10)
+        if process.is_alive():  # SIGTERM ignored
+            process.kill()

@@ -68,3 +68,19 @@ def test_engine_choice_is_checked(tmp_path):
         make_engine("local", tmp_path, address="auto")
     with pytest.raises(ValueError, match="workers must be >= 1"):
         make_engine("local", tmp_path, workers=0)
+
+
+def test_closing_the_local_engine_ends_its_running_units_at_once(tmp_path):
+    import time
+
+    engine = LocalEngine(tmp_path, workers=2)
+    for _ in range(3):
+        engine.submit(Unit(time.sleep, (600,), name="a long training segment"))
+    deadline = time.monotonic() + 60
+    while not all(f.running() for f in list(engine._running)[:2]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    processes = list(engine._pool._processes.values())
+    started = time.monotonic()
+    engine.close()  # as an interrupted driver does: the run continues from its last checkpoint next time
+    assert time.monotonic() - started < 15
+    assert not any(p.is_alive() for p in processes)

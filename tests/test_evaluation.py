@@ -17,6 +17,7 @@ from conftest import REPO
 
 from f1tenth_mj.evaluation import benchmark, tables
 from f1tenth_mj.evaluation.agents import AgentSpec
+from f1tenth_mj.processes import stop_pool
 
 TRACK = "oval_small"
 
@@ -309,7 +310,7 @@ def test_stopping_a_pool_ends_its_workers_mid_episode():
     while not all(f.running() for f in futures[:2]) and time.monotonic() < deadline:
         time.sleep(0.05)
     processes = list(pool._processes.values())
-    benchmark._stop(pool)
+    stop_pool(pool)
     for process in processes:
         process.join(timeout=10)
     assert not any(p.is_alive() for p in processes)

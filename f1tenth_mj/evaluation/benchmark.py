@@ -22,7 +22,7 @@ from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
 from f1tenth_mj.evaluation.agents import AgentSpec, Baseline
 from f1tenth_mj.presets import PRESETS
-from f1tenth_mj.processes import worker_pool
+from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim import SIMULATORS
 from f1tenth_mj.sim.base import SimState, Simulator
@@ -270,17 +270,9 @@ def _evaluate_in_workers(setup: Setup, todo: list[int], workers: int, record: Ca
                 record(future.result())
                 running |= {pool.submit(_worker_episode, index) for index in itertools.islice(queue, 1)}
     except BaseException:
-        _stop(pool)
+        stop_pool(pool)
         raise
     pool.shutdown()
-
-
-def _stop(pool: concurrent.futures.ProcessPoolExecutor) -> None:
-    """Drops the queued episodes and ends the workers mid-episode (shutdown alone waits for them)."""
-    processes = list((pool._processes or {}).values())  # no public way before Python 3.14; shutdown forgets them
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
 
 
 def summarize(episodes: list[Episode], **extra) -> dict:
