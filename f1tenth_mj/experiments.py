@@ -577,6 +577,10 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         f"per run; Benchmark 1 {protocol.laps_no_obstacles} laps and Benchmark 2 {protocol.laps_obstacles} laps per "
         f"agent and seed; simulators {', '.join(protocol.simulators)}.",
         "",
+        f"Training settings besides TrainConfig's defaults (the paper's), in every run's `config.json`: "
+        + (", ".join(f"`{k}` {v}" for k, v in protocol.training.items()) or "none")
+        + f". Environment preset `{protocol.preset}`: the trained agents and the baselines race in it.",
+        "",
     ]
     for name, rows in summary["tables"].items():
         simulator, bench = name.split("_", 1)
@@ -599,7 +603,8 @@ def readme_tables(summary: dict, out: Path, readme: Path) -> str:
     text = [f"Made by `scripts/reproduce.py` ({results_readme_path} says how, and what agrees with the paper), "
             f"with seeds {protocol['seeds']}, {protocol['steps']} training steps per run (the paper: 100000), "
             f"{protocol['laps_no_obstacles']} laps of Benchmark 1 and {protocol['laps_obstacles']} of Benchmark 2 "
-            "(the paper: 1000) per agent."]
+            f"(the paper: 1000) per agent, in the `{protocol.get('training', {}).get('env.preset', DEFAULT_PRESET)}` "
+            "preset."]
     for name, rows in summary["tables"].items():
         simulator, bench = name.split("_", 1)
         obstacles = bench == "benchmark2"
