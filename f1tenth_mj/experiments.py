@@ -556,8 +556,25 @@ def _findings(rows: list[dict], task_names, obstacles: bool, paper: bool) -> lis
             ours = time[a] < time[b]
             theirs = paper_time[a] < paper_time[b] if paper and paper_time.get(a) and paper_time.get(b) else None
             lines.append(f"- {tables.row_name(a)} faster than {tables.row_name(b)}: {_verdict(ours, theirs)}")
+    racing = [t for t in time if t != "no_racing" and time[t] is not None]
+    if "min_steering" in racing and len(racing) > 1:
+        slowest = max(racing, key=time.get)
+        theirs = (max((t for t in racing if paper_time.get(t)), key=paper_time.get) == "min_steering") if paper else None
+        lines.append(f"- Minimum steering is the slowest racing reward: {_verdict(slowest == 'min_steering', theirs)}")
+    if not obstacles:
+        baseline = next(r for r in rows if r["Vehicle/Reward Name"] == tables.row_name(BASELINES[False]))["Avg. time (s)"]
+        if baseline is not None and any(time[t] is not None for t in time):
+            ours = all(time[t] > baseline for t in time if time[t] is not None)
+            lines.append("- The path follower alone laps faster than every trained agent: "
+                         + _verdict(ours, True if paper else None))
     if obstacles:
         done = {t: r["% Complete"] or 0 for t, r in by_task.items()}
+        if "no_racing" in done and len(done) > 1:
+            ours = all(done["no_racing"] >= done[t] for t in done)
+            claim = "- No racing reward crashes least (completes the most laps): " + _verdict(ours, True if paper else None)
+            if paper:
+                claim += " (the paper's conclusion; its table puts CTH (center line) 0.1 points above it)"
+            lines.append(claim)
         safest = max(done, key=done.get)
         best = f"{tables.row_name(safest)} ({done[safest]}%)" if done[safest] > 0 else "none, no agent completes a lap"
         lines.append(f"- Highest completion: {best}" + (" (paper: CTH (center line), 99.9%)" if paper else ""))
