@@ -116,8 +116,22 @@ PRESETS = {
 DEFAULT_PRESET = "testbed"
 
 
-def get_preset(name: str) -> Preset:
-    """The registered preset called name."""
+def get_preset(name: str, changes: dict | None = None) -> Preset:
+    """The registered preset called name, with `changes` to its settings by field name ("obstacle_rule",
+    "sim.collision", "vehicle.lf": a rung between two presets); lists become tuples, as JSON gives them back."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return PRESETS[name]
+    preset = PRESETS[name]
+    if not changes:
+        return preset
+    top, nested = {}, {"sim": {}, "vehicle": {}}
+    for key, value in changes.items():
+        value = tuple(value) if isinstance(value, list) else value
+        group, _, field = key.rpartition(".")
+        known = {f.name for f in dataclasses.fields(getattr(preset, group) if group in nested else preset)}
+        if group not in ("", *nested) or field not in known or field == "name":
+            raise ValueError(f"unknown preset setting {key!r}; give a field of Preset, sim.<SimConfig field> or "
+                             "vehicle.<VehicleParams field>")
+        (nested[group] if group else top)[field] = value
+    return dataclasses.replace(preset, **top, **{group: dataclasses.replace(getattr(preset, group), **fields)
+                                                 for group, fields in nested.items() if fields})

@@ -170,3 +170,20 @@ def test_the_paper_codes_point_car_is_refused_by_mujoco():
     # Its centre of gravity sits on the rear axle: a MuJoCo car built so could not load its front wheels.
     with pytest.raises(ValueError, match="centre of gravity between its axles"):
         tasks.load("cth_mincurve", track=TRACK, simulator="mujoco", preset="paper_code")
+
+
+def test_a_rung_between_presets_changes_only_what_it_names_and_trains_and_evaluates_as_declared():
+    from f1tenth_mj.rl.config import EnvConfig, TrainConfig
+
+    changes = {"obstacle_rule": "passable", "sim.num_obstacles": [3, 4], "vehicle.max_accel": 5.0}
+    rung = get_preset("paper_code", changes)
+    code = PRESETS["paper_code"]
+    assert (rung.obstacle_rule, rung.sim.num_obstacles, rung.vehicle.max_accel) == ("passable", (3, 4), 5.0)
+    assert dataclasses.replace(rung, obstacle_rule=code.obstacle_rule, sim=code.sim, vehicle=code.vehicle) == code
+    for bad in ({"sim.no_such_field": 1}, {"colour": "red"}, {"name": "testbed"}):
+        with pytest.raises(ValueError, match="unknown preset setting"):
+            get_preset("paper_code", bad)
+    # A run records the changes in config.json; its task (and so its evaluation) is built with them.
+    config = TrainConfig.from_dict(TrainConfig(env=EnvConfig(preset="paper_code", preset_changes=changes)).to_dict())
+    env = tasks.load("cth_mincurve", **{**config.env.task_options(), "track": TRACK, "simulator": "kinematic"})
+    assert env.task.preset == rung and env.physics.sim.config.num_obstacles == (3, 4)

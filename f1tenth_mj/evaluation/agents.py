@@ -11,7 +11,8 @@ from pathlib import Path
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
-from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
+from f1tenth_mj.presets import Preset
+from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
@@ -105,8 +106,9 @@ class AgentSpec:
         return {} if self.run_dir is None else self._config()["env"]
 
     def preset(self) -> Preset:
-        """The preset the agent trained under (the testbed for a baseline or a run from before presets)."""
-        return get_preset(self.env().get("preset", DEFAULT_PRESET))
+        """The preset the agent trained under, with its run's changes (the testbed for a baseline or a run from
+        before presets)."""
+        return EnvConfig(**self.env()).preset_settings()
 
     def sim_config(self) -> SimConfig:
         """The simulator settings the agent expects: its preset's, reading as many beams as it was trained with."""

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from f1tenth_mj import files
+from f1tenth_mj.presets import Preset, get_preset
 
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
 WARMUP_POLICIES = ("uniform", "actor")
@@ -44,10 +45,18 @@ class EnvConfig:
     """Where training episodes start: line, random (anywhere on the center line), or preset (the preset's)."""
     num_beams: int = 0
     """Range-finder beams, or 0 for the preset's (the paper: 10)."""
+    preset_changes: dict = dataclasses.field(default_factory=dict)
+    """Changes to the preset's settings by field, as JSON (e.g. {"obstacle_rule": "passable", "sim.collision":
+    "footprint"}): a rung between presets; {} for none."""
+
+    def preset_settings(self) -> Preset:
+        """The preset with its changes."""
+        return get_preset(self.preset, self.preset_changes)
 
     def task_options(self) -> dict:
         """The keyword arguments of tasks.load besides the task name: the preset and what overrides it."""
-        options = dict(track=self.track, simulator=self.simulator, obstacles=self.obstacles, seed=self.seed, preset=self.preset)
+        options = dict(track=self.track, simulator=self.simulator, obstacles=self.obstacles, seed=self.seed,
+                       preset=self.preset_settings() if self.preset_changes else self.preset)
         if self.speed_rule != "preset":
             options["speed_rule"] = self.speed_rule
         if self.start != "preset":
@@ -227,6 +236,17 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def _json_object(text: str) -> dict:
+    """An argparse type: a JSON object."""
+    try:
+        value = json.loads(text)
+    except ValueError:
+        value = None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"not a JSON object: {text!r}")
+    return value
+
+
 def add_config_flags(parser: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
     """One flag per config field (--task, --warmup-steps, --obstacles/--no-obstacles, ...), absent unless given;
     none for the fields named in `exclude` ("section.field")."""
@@ -244,7 +264,10 @@ def add_config_flags(parser: argparse.ArgumentParser, exclude: tuple[str, ...] =
                 help=f"{docs[field.name]} (default: {default})",
                 metavar=None if isinstance(default, bool) else field.name.upper(),
             )
-            if isinstance(default, bool):
+            if field.default is dataclasses.MISSING:  # a dict, given as JSON
+                kwargs.update(help=f"{docs[field.name]}", metavar="JSON")
+                group.add_argument(flag, type=_json_object, **kwargs)
+            elif isinstance(default, bool):
                 group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             elif isinstance(default, tuple):
                 group.add_argument(flag, type=int, nargs="+", **kwargs)
