@@ -157,6 +157,13 @@ def track_digest(reference: str, root: Path) -> str | None:
     return hashlib.sha256(b"".join((base / f).read_bytes() for f in files)).hexdigest() if files else None
 
 
+def stored_protocol(root: Path) -> Protocol:
+    """The protocol a results folder was run with (its protocol.json)."""
+    stored = json.loads((Path(root) / "protocol.json").read_text())
+    fields = {f.name for f in dataclasses.fields(Protocol)}
+    return Protocol(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in fields})
+
+
 def _check_same_runs(root: Path, protocol: Protocol) -> None:
     """Refuses a results folder that holds runs trained with other settings or on another track."""
     path = root / "protocol.json"
@@ -615,13 +622,12 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
 
 def readme_tables(summary: dict, out: Path, readme: Path) -> str:
     """The protocol's benchmark tables with the paper's numbers beside them, for the Markdown file `readme`."""
-    protocol = json.loads((Path(out) / "protocol.json").read_text())
+    protocol = stored_protocol(Path(out))
     results_readme_path = os.path.relpath(Path(out).resolve() / "README.md", Path(readme).resolve().parent)
     text = [f"Made by `scripts/reproduce.py` ({results_readme_path} says how, and what agrees with the paper), "
-            f"with seeds {protocol['seeds']}, {protocol['steps']} training steps per run (the paper: 100000), "
-            f"{protocol['laps_no_obstacles']} laps of Benchmark 1 and {protocol['laps_obstacles']} of Benchmark 2 "
-            f"(the paper: 1000) per agent, in the `{protocol.get('training', {}).get('env.preset', DEFAULT_PRESET)}` "
-            "preset."]
+            f"with seeds {list(protocol.seeds)}, {protocol.steps} training steps per run (the paper: 100000), "
+            f"{protocol.laps_no_obstacles} laps of Benchmark 1 and {protocol.laps_obstacles} of Benchmark 2 "
+            f"(the paper: 1000) per agent, in the `{protocol.preset}` preset."]
     for name, rows in summary["tables"].items():
         simulator, bench = name.split("_", 1)
         obstacles = bench == "benchmark2"

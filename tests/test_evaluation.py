@@ -311,6 +311,8 @@ def test_stopping_a_pool_ends_its_workers_mid_episode():
         time.sleep(0.05)
     processes = list(pool._processes.values())
     stop_pool(pool)
-    for process in processes:
-        process.join(timeout=10)
+    # The pool's own thread reaps its workers too: a join racing it can return before the exit code is set.
+    deadline = time.monotonic() + 10
+    while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert not any(p.is_alive() for p in processes)

@@ -37,6 +37,11 @@ class Baseline:
         return float(speed), float(steering)
 
 
+def beams_read(meta: dict) -> int:
+    """The range-finder beams an actor reads, from its checkpoint's meta (every other input is one value)."""
+    return meta["obs_dim"] - (len(POLICY_KEYS) - 1)
+
+
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
     """A parsed agent name: a baseline, or a run directory with an optional checkpoint."""
@@ -118,7 +123,7 @@ class AgentSpec:
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
 
         meta = checkpoint.load_checkpoint(self.checkpoint_file(), self.run_meta())["meta"]
-        return dataclasses.replace(config, num_beams=meta["obs_dim"] - (len(POLICY_KEYS) - 1))
+        return dataclasses.replace(config, num_beams=beams_read(meta))
 
     def policy(self):
         """The run's deterministic actor, driving a task from its observations (checkpoint.Policy)."""

@@ -20,7 +20,7 @@ import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
-from f1tenth_mj.evaluation.agents import AgentSpec, Baseline
+from f1tenth_mj.evaluation.agents import AgentSpec, Baseline, beams_read
 from f1tenth_mj.presets import PRESETS
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
@@ -148,15 +148,14 @@ class Evaluator:
         if setup.time_limit is not None:
             options["time_limit"] = setup.time_limit
         if spec.run_dir is not None:
-            options["num_beams"] = spec.sim_config().num_beams  # as many as the actor reads
+            self.policy = spec.policy()
+            options["num_beams"] = beams_read(self.policy.meta)
         self.env = suite.load(env.task, **options)
         task, self.sim = self.env.task, self.env.physics.sim
         self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
         if spec.run_dir is None:
             task.planner = Baseline(spec.name, task.planner)
             self.policy = lambda observation: np.zeros(1, np.float32)
-        else:
-            self.policy = spec.policy()
 
     def obstacles(self, index: int) -> np.ndarray:
         """The obstacles of episode `index`."""
