@@ -8,7 +8,7 @@ import pytest
 
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation import benchmark
-from f1tenth_mj.evaluation.avoidability import CRASH_CAUSES, Sight, clearing_shift, crash_causes, swerve_travel
+from f1tenth_mj.evaluation.avoidability import CRASH_CAUSES, Sight, clearing_shift, crash_causes, side_gaps, swerve_travel
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -57,7 +57,22 @@ def test_a_square_on_the_line_needs_a_shift_of_about_its_half_side_and_the_car_h
 def test_pure_pursuit_alone_crashes_into_squares_on_its_line_and_never_into_a_wall():
     evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", "kinematic", True, 3))
     endings = crash_causes(evaluator, 20)
+    narrower = endings.pop("square_narrower_side")
     assert sum(endings.values()) == 20 and set(endings) == set(CRASH_CAUSES)
+    assert 0 <= narrower <= endings["square_on_line"] + endings["square_off_line"]
     # Steering nowhere but along the racing line (cutting it by a few cm in bends), it meets the squares the
     # line runs through, and never a wall.
     assert endings["wall"] == 0 and endings["square_on_line"] >= 4 * max(endings["square_off_line"], 1)
+
+
+def test_the_gaps_beside_a_square_are_measured_on_the_side_of_the_car_first():
+    course = load_course("oval_small")
+    s = 0.25 * course.track.length
+    centre = course.track.centerline
+    point, normal = centre.point_at(s), centre.normals[int(np.argmin(np.abs(centre.s - s)))]
+    w_left, w_right = (float(w) for w in course.track.width_at(s))
+    square = np.r_[point + 0.2 * normal, 0.0]  # 0.2 m left of the center line
+    left, right = w_left - 0.2 - 0.3, w_right + 0.2 - 0.3
+    car_left, car_right = point + (0.2 + 0.5) * normal, point - 0.5 * normal
+    assert side_gaps(course, square, 0.6, car_left) == pytest.approx((left, right), abs=0.02)
+    assert side_gaps(course, square, 0.6, car_right) == pytest.approx((right, left), abs=0.02)

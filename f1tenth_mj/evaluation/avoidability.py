@@ -147,14 +147,26 @@ CRASH_CAUSES = ("completed", "square_on_line", "square_off_line", "wall", "timeo
 round), into a square the line clears, into a wall, a timeout, a physics failure."""
 
 
+def side_gaps(course, square: np.ndarray, size: float, point: np.ndarray) -> tuple[float, float]:
+    """(free width (m) between the square and the track's edge on the side of `point`, the same on its other
+    side), measured across the center line at the square."""
+    track = course.track
+    centre = track.centerline.project(square[:2])
+    offset, (w_left, w_right) = float(centre.offset), (float(w) for w in track.width_at(float(centre.s)))
+    left, right = w_left - (offset + size / 2), w_right + (offset - size / 2)
+    on_left = float(track.centerline.project(np.asarray(point, float)[:2]).offset) > offset
+    return (left, right) if on_left else (right, left)
+
+
 def crash_causes(evaluator, laps: int) -> dict[str, int]:
     """How the episodes 0..laps-1 of a benchmark evaluation with obstacles (`benchmark.Evaluator`) end
-    (CRASH_CAUSES). A crash is the nearest square's when the car's centre is within the square's half diagonal
-    and the car's half length of it, else the wall's."""
+    (CRASH_CAUSES), and `square_narrower_side`: of the crashes into squares, those where the car was passing the
+    square on its side with less room (the wrong side to choose). A crash is the nearest square's when the car's
+    centre is within the square's half diagonal and the car's half length of it, else the wall's."""
     task, course = evaluator.env.task, evaluator.course
     size, params = evaluator.config.obstacle_size, evaluator.params
     reach = size / math.sqrt(2) + params.length / 2
-    counts = dict.fromkeys(CRASH_CAUSES, 0)
+    counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side"), 0)
     for index in range(laps):
         episode = evaluator.episode(index)
         cause = episode.outcome
@@ -167,5 +179,7 @@ def crash_causes(evaluator, laps: int) -> dict[str, int]:
             else:
                 on_line = clearing_shift(course, squares[near], size, params.width) > 0
                 cause = "square_on_line" if on_line else "square_off_line"
+                mine, other = side_gaps(course, squares[near], size, np.array([episode.x, episode.y]))
+                counts["square_narrower_side"] += int(mine < other)
         counts[cause] += 1
     return counts
