@@ -71,6 +71,7 @@ def test_engine_choice_is_checked(tmp_path):
 
 
 def test_closing_the_local_engine_ends_its_running_units_at_once(tmp_path):
+    import multiprocessing.connection
     import time
 
     engine = LocalEngine(tmp_path, workers=2)
@@ -83,4 +84,5 @@ def test_closing_the_local_engine_ends_its_running_units_at_once(tmp_path):
     started = time.monotonic()
     engine.close()  # as an interrupted driver does: the run continues from its last checkpoint next time
     assert time.monotonic() - started < 15
-    assert not any(p.is_alive() for p in processes)
+    # A worker's sentinel is ready once it has ended (is_alive can race the pool's own thread reaping it).
+    assert all(multiprocessing.connection.wait([p.sentinel], timeout=5) for p in processes)

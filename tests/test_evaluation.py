@@ -303,6 +303,7 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tm
 def test_stopping_a_pool_ends_its_workers_mid_episode():
     import concurrent.futures
     import multiprocessing
+    import multiprocessing.connection
 
     pool = concurrent.futures.ProcessPoolExecutor(2, multiprocessing.get_context("spawn"))
     futures = [pool.submit(time.sleep, 600) for _ in range(4)]
@@ -311,8 +312,5 @@ def test_stopping_a_pool_ends_its_workers_mid_episode():
         time.sleep(0.05)
     processes = list(pool._processes.values())
     stop_pool(pool)
-    # The pool's own thread reaps its workers too: a join racing it can return before the exit code is set.
-    deadline = time.monotonic() + 10
-    while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not any(p.is_alive() for p in processes)
+    # A worker's sentinel is ready once it has ended (is_alive can race the pool's own thread reaping it).
+    assert all(multiprocessing.connection.wait([p.sentinel], timeout=10) for p in processes)
