@@ -86,11 +86,16 @@ class LocalEngine:
                 yield self._running.pop(future), future.result()
 
     def close(self) -> None:
-        """Ends the worker processes at once: unfinished units are dropped (an interrupted training unit
-        continues from its run's last intact checkpoint the next time), not waited for."""
+        """Ends the worker processes: at once when units are unfinished (they are dropped, not waited for: an
+        interrupted training unit continues from its run's last intact checkpoint the next time), else cleanly
+        (a terminated pool leaves its queues' semaphores for the resource tracker to warn about)."""
+        unfinished = bool(self._waiting or self._running)
         self._waiting.clear()
         if self._pool is not None:
-            stop_pool(self._pool)
+            if unfinished:
+                stop_pool(self._pool)
+            else:
+                self._pool.shutdown()
             self._pool = None
         self._running.clear()
 
