@@ -59,12 +59,18 @@ def swerve_travel(params: VehicleParams, control_dt: float, speed: float, shift:
             return math.inf
 
 
+def _across(track, square: np.ndarray) -> tuple[float, float, float]:
+    """(the square's offset (m) from the center line, left positive; the track's left and right widths there)."""
+    centre = track.centerline.project(square[:2])
+    w_left, w_right = (float(w) for w in track.width_at(float(centre.s)))
+    return float(centre.offset), w_left, w_right
+
+
 def clearing_shift(course, square: np.ndarray, size: float, car_width: float) -> float:
     """The least sideways shift (m) off the racing line that takes the car past the square (x, y, yaw) through a
     side wide enough for it, inf when neither side is."""
     track, line = course.track, course.mincurve.line
-    centre = track.centerline.project(square[:2])
-    offset, (w_left, w_right) = float(centre.offset), (float(w) for w in track.width_at(float(centre.s)))
+    offset, w_left, w_right = _across(track, square)
     # The racing line's offset from the center line beside the square.
     line_point = line.point_at(float(line.project(square[:2]).s))
     racing = float(track.centerline.project(np.asarray(line_point)).offset)
@@ -151,8 +157,7 @@ def side_gaps(course, square: np.ndarray, size: float, point: np.ndarray) -> tup
     """(free width (m) between the square and the track's edge on the side of `point`, the same on its other
     side), measured across the center line at the square."""
     track = course.track
-    centre = track.centerline.project(square[:2])
-    offset, (w_left, w_right) = float(centre.offset), (float(w) for w in track.width_at(float(centre.s)))
+    offset, w_left, w_right = _across(track, square)
     left, right = w_left - (offset + size / 2), w_right + (offset - size / 2)
     on_left = float(track.centerline.project(np.asarray(point, float)[:2]).offset) > offset
     return (left, right) if on_left else (right, left)
