@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -50,6 +51,17 @@ def positive_float(text: str) -> float:
     value = _number(float, text, 0.0, strict=True)
     if value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def json_object(text: str) -> dict:
+    """argparse type: a JSON object (preset changes)."""
+    try:
+        value = json.loads(text)
+    except ValueError:
+        value = None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"not a JSON object: {text!r}")
     return value
 
 

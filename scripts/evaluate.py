@@ -30,6 +30,7 @@ from f1tenth_mj.envs import load_course  # noqa: E402
 from f1tenth_mj.evaluation import benchmark, plots, tables  # noqa: E402
 from f1tenth_mj.evaluation.agents import AgentSpec  # noqa: E402
 from f1tenth_mj.evaluation.results import ResultsFolder  # noqa: E402
+from f1tenth_mj.presets import DEFAULT_PRESET, get_preset  # noqa: E402
 from f1tenth_mj.rl.logs import plot_training_curve  # noqa: E402
 
 
@@ -62,9 +63,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         load_course(str(args.track))
         for spec in args.specs:
             spec.check()
+        get_preset(args.preset or DEFAULT_PRESET, args.preset_changes)
+        # Recorded only when given, so an interrupted evaluation from before the flag still resumes.
         args.folder = ResultsFolder(args.out, dict(
             agents=args.agents, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
-            seed=args.seed, time_limit=args.time_limit, preset=args.preset, laps=args.laps))
+            seed=args.seed, time_limit=args.time_limit, preset=args.preset, laps=args.laps,
+            **({"preset_changes": args.preset_changes} if args.preset_changes else {})))
         args.folder.check(args.force)
         cli_errors.check_writable(args.out)
     return args

@@ -1,5 +1,6 @@
 """Evaluation: every episode accounted for, seeds reproduce, worker counts agree, one table row per agent."""
 
+import dataclasses
 import json
 import math
 import os
@@ -17,6 +18,7 @@ from conftest import REPO
 
 from f1tenth_mj.evaluation import benchmark, tables
 from f1tenth_mj.evaluation.agents import AgentSpec
+from f1tenth_mj.presets import get_preset
 from f1tenth_mj.processes import stop_pool
 
 TRACK = "oval_small"
@@ -144,6 +146,22 @@ def test_a_baseline_races_in_the_preset_given_with_its_follower():
     obstacles = evaluator.obstacles(0)
     assert 1 <= len(obstacles) <= 6 and np.all(obstacles[:, 2] == 0)  # the authors' axis-aligned squares
     assert benchmark.Evaluator(_setup("pure_pursuit")).env.task.preset.name == "testbed"
+
+
+def test_preset_changes_apply_to_a_baseline_and_on_top_of_a_runs_own(run_dir, tmp_path):
+    slower = benchmark.Setup("pure_pursuit", TRACK, "kinematic", True, 0, preset_changes=(("speed_scale", 0.8),))
+    assert benchmark.Evaluator(slower).env.task.preset == get_preset("testbed", {"speed_scale": 0.8})
+
+    run = tmp_path / "rung_run"
+    shutil.copytree(run_dir, run)
+    config = json.loads((run / "config.json").read_text())
+    config["env"]["preset_changes"] = {"range_noise": 0.01}
+    (run / "config.json").write_text(json.dumps(config))
+    both = dataclasses.replace(_setup(str(run)), preset_changes=(("speed_scale", 0.8),))
+    assert benchmark.Evaluator(both).env.task.preset == get_preset("testbed", {"range_noise": 0.01, "speed_scale": 0.8})
+    # A named preset replaces the run's, its changes included.
+    named = dataclasses.replace(both, preset="paper_text")
+    assert benchmark.Evaluator(named).env.task.preset == get_preset("paper_text", {"speed_scale": 0.8})
 
 
 def test_bad_agent_name_is_refused():

@@ -21,7 +21,7 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
 from f1tenth_mj.evaluation.agents import AgentSpec, Baseline, beams_read
-from f1tenth_mj.presets import PRESETS
+from f1tenth_mj.presets import PRESETS, get_preset
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim import SIMULATORS
@@ -105,11 +105,14 @@ class Setup:
     """Episode time limit (s); None: the task's (its preset's, else three planned lap times plus 5 s)."""
     preset: str | None = None
     """Preset to race in (presets.PRESETS); None: a trained agent's own, the testbed for a baseline."""
+    preset_changes: tuple[tuple[str, object], ...] = ()
+    """Changes to that preset's settings by field (presets.get_preset), on top of a trained agent's own when
+    `preset` is None: a rung between presets; as (field, value) pairs, so a Setup stays hashable."""
 
 
 def add_setup_flags(parser) -> None:
     """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed,
-    --time-limit, --preset."""
+    --time-limit, --preset, --preset-changes."""
     parser.add_argument("--track", required=True, help="built-in track name, map name (see --maps-dir) or map YAML path")
     cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
@@ -119,12 +122,15 @@ def add_setup_flags(parser) -> None:
                         help="episode time limit (s); default the tasks'")
     parser.add_argument("--preset", choices=PRESETS, default=None,
                         help="preset to race in (default: a trained agent's own; the testbed for a baseline)")
+    parser.add_argument("--preset-changes", type=cli_errors.json_object, default={}, metavar="JSON",
+                        help='changes to that preset\'s settings by field, e.g. {"speed_scale": 0.85} (on top of a '
+                             "trained agent's own changes when --preset is not given)")
 
 
 def setup_from_flags(agent: str, args) -> Setup:
     """The Setup of an agent from the flags of add_setup_flags (a map name becomes its YAML path)."""
     return Setup(agent, track_argument(args.track, args.maps_dir), args.simulator, args.obstacles, args.seed,
-                 args.time_limit, args.preset)
+                 args.time_limit, args.preset, tuple(args.preset_changes.items()))
 
 
 class Evaluator:
@@ -143,8 +149,10 @@ class Evaluator:
         env = EnvConfig(**spec.env()) if spec.run_dir else EnvConfig()
         options = {**env.task_options(), "track": setup.track, "simulator": setup.simulator,
                    "obstacles": setup.obstacles, "start": "line"}
-        if setup.preset is not None:
-            options["preset"] = setup.preset
+        if setup.preset is not None or setup.preset_changes:
+            # A named preset replaces the run's (and its changes); changes alone go on top of the run's own.
+            base = {} if setup.preset is not None else env.preset_changes
+            options["preset"] = get_preset(setup.preset or env.preset, {**base, **dict(setup.preset_changes)})
         if setup.time_limit is not None:
             options["time_limit"] = setup.time_limit
         if spec.run_dir is not None:

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from f1tenth_mj import files
+from f1tenth_mj import cli_errors, files
 from f1tenth_mj.presets import Preset, get_preset
 
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
@@ -236,17 +236,6 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _json_object(text: str) -> dict:
-    """An argparse type: a JSON object."""
-    try:
-        value = json.loads(text)
-    except ValueError:
-        value = None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"not a JSON object: {text!r}")
-    return value
-
-
 def add_config_flags(parser: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
     """One flag per config field (--task, --warmup-steps, --obstacles/--no-obstacles, ...), absent unless given;
     none for the fields named in `exclude` ("section.field")."""
@@ -266,7 +255,7 @@ def add_config_flags(parser: argparse.ArgumentParser, exclude: tuple[str, ...] =
             )
             if field.default is dataclasses.MISSING:  # a dict, given as JSON
                 kwargs.update(help=f"{docs[field.name]}", metavar="JSON")
-                group.add_argument(flag, type=_json_object, **kwargs)
+                group.add_argument(flag, type=cli_errors.json_object, **kwargs)
             elif isinstance(default, bool):
                 group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             elif isinstance(default, tuple):
