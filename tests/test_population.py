@@ -153,6 +153,28 @@ def test_exploration_noise_kinds():
     assert [again.sample()[0, 0] for _ in range(5)] == pytest.approx(draws["o"][:5].tolist())
 
 
+def test_a_spread_of_noise_scales_gives_each_episode_its_own_std_and_resumes_it():
+    noise = ExplorationNoise("ou", 0.3, seeds=[0, 1], spread=True)
+    stds = []
+    for _ in range(200):
+        noise.reset([0, 1])
+        stds.append(noise.episode_std.copy())
+    stds = np.array(stds)
+    assert stds.min() >= 0 and stds.max() <= 0.3 and stds.std(axis=0) == pytest.approx([0.3 / 12 ** 0.5] * 2, rel=0.2)
+    assert not np.allclose(stds[:, 0], stds[:, 1])  # each member draws its own
+    calm = np.argmin(stds[-1])
+    draws = np.array([noise.sample()[calm, 0] for _ in range(3000)])
+    assert draws.std() == pytest.approx(stds[-1, calm], rel=0.2)  # the episode's std, not the largest
+    resumed = ExplorationNoise("ou", 0.3, seeds=[0, 1], spread=True)
+    resumed.load_member_state(calm, noise.member_state(calm))
+    assert resumed.episode_std[calm] == noise.episode_std[calm]
+    assert resumed.sample()[calm] == pytest.approx(noise.sample()[calm])
+    # A checkpoint from before episode stds resumes at the fixed std.
+    old = {key: value for key, value in noise.member_state(calm).items() if key != "std"}
+    resumed.load_member_state(calm, old)
+    assert resumed.episode_std[calm] == 0.3
+
+
 def test_replay_keeps_members_apart_and_round_trips():
     buffer = PopulationReplay(members=2, capacity=5, seed=0)
     for i in range(8):  # member 0 wraps its ring, member 1 keeps every other step

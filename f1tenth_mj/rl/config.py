@@ -122,6 +122,8 @@ class OptimConfig:
     """Decisions a held noise draw lasts."""
     exploration_theta: float = 0.15
     """Mean reversion of the Ornstein-Uhlenbeck noise per decision."""
+    exploration_spread: bool = False
+    """Draw each episode's noise std uniformly from [0, exploration_noise] (a spread of scales, as Ape-X's actors)."""
     batch_size: int = 100
     """Transitions per mini-batch."""
     updates_per_step: int = 1

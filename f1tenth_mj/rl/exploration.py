@@ -5,6 +5,10 @@ little, too briefly, to carry the car round an obstacle, so the critic never see
 Temporally correlated noise explores manoeuvres instead of jitter: `ou` (Ornstein-Uhlenbeck) and `held` (a
 Gaussian draw held for several decisions) have the same per-step std as `gaussian`, so the kinds compare at
 one scale.
+
+With `spread`, each episode draws its own std uniformly from [0, std], as the actors of distributed RL spread
+their noise scales (Ape-X): some episodes stay near the policy and live long enough to meet the obstacles
+further round the lap, others explore far from it.
 """
 
 from __future__ import annotations
@@ -23,20 +27,24 @@ _STREAM = 7  # the generator stream of exploration, apart from the episode's tas
 class ExplorationNoise:
     """Noise of one action per member, reset at each member's episode start."""
 
-    def __init__(self, kind: str, std: float, seeds: Sequence[int], action_dim: int = 1, hold: int = 5, theta: float = 0.15):
+    def __init__(self, kind: str, std: float, seeds: Sequence[int], action_dim: int = 1, hold: int = 5, theta: float = 0.15,
+                 spread: bool = False):
         if kind not in NOISE_KINDS:
             raise ValueError(f"unknown exploration noise {kind!r}; choose one of {', '.join(NOISE_KINDS)}")
         if std < 0 or hold < 1 or not 0 < theta <= 1:
             raise ValueError(f"exploration needs std >= 0, hold >= 1 and theta in (0, 1], got {std}, {hold}, {theta}")
-        self.kind, self.std, self.hold, self.theta = kind, float(std), int(hold), float(theta)
+        self.kind, self.std, self.hold, self.theta, self.spread = kind, float(std), int(hold), float(theta), bool(spread)
         self.rngs = [np.random.default_rng([int(seed), _STREAM]) for seed in seeds]
         self.value = np.zeros((len(self.rngs), action_dim))
         self.age = np.zeros(len(self.rngs), dtype=np.int64)
+        self.episode_std = np.full(len(self.rngs), self.std)
 
     def reset(self, members: Sequence[int]) -> None:
-        """Start the noise of these members afresh (a new episode)."""
+        """Start the noise of these members afresh (a new episode; with `spread`, at a new std)."""
         for k in members:
             self.age[k] = 0
+            if self.spread:
+                self.episode_std[k] = self.std * self.rngs[k].uniform()
             self.value[k] = 0.0 if self.kind == "ou" else self._draw(k)
 
     def sample(self) -> np.ndarray:
@@ -45,7 +53,7 @@ class ExplorationNoise:
             if self.kind == "gaussian":
                 self.value[k] = self._draw(k)
             elif self.kind == "ou":
-                # Discrete OU whose stationary std is self.std: x <- (1 - theta) x + std sqrt(1 - (1 - theta)^2) N(0, 1).
+                # Discrete OU whose stationary std is the episode's std: x <- (1 - theta) x + std sqrt(1 - (1 - theta)^2) N(0, 1).
                 scale = np.sqrt(1.0 - (1.0 - self.theta) ** 2)
                 self.value[k] = (1.0 - self.theta) * self.value[k] + scale * self._draw(k)
             elif self.age[k] % self.hold == 0 and self.age[k] > 0:
@@ -58,14 +66,16 @@ class ExplorationNoise:
         return np.stack([rng.uniform(-1.0, 1.0, self.value.shape[1]) for rng in self.rngs])
 
     def _draw(self, k: int) -> np.ndarray:
-        return self.std * self.rngs[k].standard_normal(self.value.shape[1])
+        return self.episode_std[k] * self.rngs[k].standard_normal(self.value.shape[1])
 
     def member_state(self, k: int) -> dict[str, Any]:
-        """Member's generator, current value and age (to checkpoint)."""
-        return {"rng": self.rngs[k].bit_generator.state, "value": self.value[k].tolist(), "age": int(self.age[k])}
+        """Member's generator, current value, age and episode std (to checkpoint)."""
+        return {"rng": self.rngs[k].bit_generator.state, "value": self.value[k].tolist(), "age": int(self.age[k]),
+                "std": float(self.episode_std[k])}
 
     def load_member_state(self, k: int, state: dict[str, Any]) -> None:
-        """Restore what member_state saved."""
+        """Restore what member_state saved (a checkpoint from before episode stds: the fixed std)."""
         self.rngs[k].bit_generator.state = state["rng"]
         self.value[k] = state["value"]
         self.age[k] = state["age"]
+        self.episode_std[k] = state.get("std", self.std)

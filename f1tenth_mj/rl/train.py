@@ -190,6 +190,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     noise = ExplorationNoise(
         shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
         hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
+        spread=shared.optim.exploration_spread,
     )  # fmt: skip
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
