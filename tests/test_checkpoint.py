@@ -123,3 +123,43 @@ def test_a_checkpoint_of_another_run_is_refused_for_evaluation(tmp_path):
     (run / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match="task='cth_mincurve' but this run has task='distance_centerline'"):
         AgentSpec.parse(str(run)).check()
+
+
+def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path):
+    import numpy as np
+
+    from f1tenth_mj.planners.modification import POLICY_KEYS
+
+    torch.manual_seed(0)
+    obs_dim, hidden = 14, (8, 8)
+    meta = {"obs_dim": obs_dim, "action_dim": 1, "hidden_sizes": list(hidden), "activation": "relu"}
+    layers = [(obs_dim + 1, 8), (8, 8), (8, 1)]
+    loss = {}
+    for i, (a, b) in zip((0, 2, 4), layers):
+        loss[f"qvalue_network_params.module.net.{i}.weight"] = torch.randn(2, a, b)
+        loss[f"qvalue_network_params.module.net.{i}.bias"] = torch.randn(2, 1, b)
+    loss["actor_network_params.module.0.module.0.weight"] = torch.zeros(1)  # the rest of a loss state: ignored
+    path = tmp_path / "step_0000100.pt"
+    torch.save({"meta": meta, "loss": loss}, path)
+    policy = checkpoint.load_critic_policy(path, candidates=21)
+
+    def q_min(vector, actions):  # the twin critics by hand: concat(action, observation) -> relu MLP
+        x = np.concatenate([actions[:, None], np.repeat(vector[None], len(actions), 0)], 1)[None]
+        w = [loss[f"qvalue_network_params.module.net.{i}.{p}"].numpy() for i in (0, 2, 4) for p in ("weight", "bias")]
+        h = np.maximum(x @ w[0] + w[1], 0)
+        h = np.maximum(h @ w[2] + w[3], 0)
+        return (h @ w[4] + w[5])[..., 0].min(axis=0)
+
+    grid = np.linspace(-1, 1, 21)
+    rng = np.random.default_rng(0)
+    chosen = []
+    for _ in range(20):
+        sizes = {"speed": 1, "steering": 1, "pp_speed": 1, "pp_steering": 1, "ranges": obs_dim - 4}
+        observation = {key: rng.uniform(-1, 1, sizes[key]).astype(np.float32) for key in POLICY_KEYS}
+        vector = np.concatenate([observation[key] for key in POLICY_KEYS])
+        action = policy(observation)
+        assert action.shape == (1,) and action[0] == pytest.approx(grid[np.argmax(q_min(vector, grid))])
+        chosen.append(action[0])
+    assert len(set(chosen)) > 1  # it reads the observation
+    with pytest.raises(ValueError, match="at least 2 candidate actions"):
+        checkpoint.load_critic_policy(path, candidates=1)

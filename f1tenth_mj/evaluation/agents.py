@@ -16,6 +16,8 @@ from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
+ACTING = ("actor", "critic")
+"""How a trained agent picks its action: by its actor, or (a diagnostic) by its twin critics' best of 81 actions."""
 """Agent names that need no training run."""
 
 
@@ -125,11 +127,15 @@ class AgentSpec:
         meta = checkpoint.load_checkpoint(self.checkpoint_file(), self.run_meta())["meta"]
         return dataclasses.replace(config, num_beams=beams_read(meta))
 
-    def policy(self):
-        """The run's deterministic actor, driving a task from its observations (checkpoint.Policy)."""
+    def policy(self, act_by: str = "actor"):
+        """The run's deterministic actor, driving a task from its observations (checkpoint.Policy); with
+        act_by="critic" its twin critics' best action instead (checkpoint.CriticPolicy, a diagnostic)."""
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
 
-        return checkpoint.load_policy(self.checkpoint_file(), self.run_meta())
+        if act_by not in ACTING:
+            raise ValueError(f"unknown act_by {act_by!r}; choose one of {', '.join(ACTING)}")
+        load = checkpoint.load_policy if act_by == "actor" else checkpoint.load_critic_policy
+        return load(self.checkpoint_file(), self.run_meta())
 
     def check(self) -> None:
         """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against

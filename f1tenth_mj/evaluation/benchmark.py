@@ -20,7 +20,7 @@ import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
-from f1tenth_mj.evaluation.agents import AgentSpec, Baseline, beams_read
+from f1tenth_mj.evaluation.agents import ACTING, AgentSpec, Baseline, beams_read
 from f1tenth_mj.presets import PRESETS, get_preset
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
@@ -108,11 +108,13 @@ class Setup:
     preset_changes: tuple[tuple[str, object], ...] = ()
     """Changes to that preset's settings by field (presets.get_preset), on top of a trained agent's own when
     `preset` is None: a rung between presets; as (field, value) pairs, so a Setup stays hashable."""
+    act_by: str = "actor"
+    """How a trained agent acts (agents.ACTING): its actor, or its critics' best action (a diagnostic)."""
 
 
 def add_setup_flags(parser) -> None:
     """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed,
-    --time-limit, --preset, --preset-changes."""
+    --time-limit, --preset, --preset-changes, --act-by."""
     parser.add_argument("--track", required=True, help="built-in track name, map name (see --maps-dir) or map YAML path")
     cli_errors.add_maps_dir_flag(parser)
     parser.add_argument("--simulator", default="mujoco", choices=SIMULATORS, help="simulator to race in")
@@ -122,6 +124,9 @@ def add_setup_flags(parser) -> None:
                         help="episode time limit (s); default the tasks'")
     parser.add_argument("--preset", choices=PRESETS, default=None,
                         help="preset to race in (default: a trained agent's own; the testbed for a baseline)")
+    parser.add_argument("--act-by", choices=ACTING, default="actor",
+                        help="a trained agent acts by its actor, or by its twin critics' best of 81 actions "
+                             "(a diagnostic: does the critic know better than the actor?)")
     parser.add_argument("--preset-changes", type=cli_errors.json_object, default={}, metavar="JSON",
                         help='changes to that preset\'s settings by field, e.g. {"speed_scale": 0.85} (on top of a '
                              "trained agent's own changes when --preset is not given)")
@@ -130,7 +135,7 @@ def add_setup_flags(parser) -> None:
 def setup_from_flags(agent: str, args) -> Setup:
     """The Setup of an agent from the flags of add_setup_flags (a map name becomes its YAML path)."""
     return Setup(agent, track_argument(args.track, args.maps_dir), args.simulator, args.obstacles, args.seed,
-                 args.time_limit, args.preset, tuple(args.preset_changes.items()))
+                 args.time_limit, args.preset, tuple(args.preset_changes.items()), args.act_by)
 
 
 class Evaluator:
@@ -146,6 +151,8 @@ class Evaluator:
             raise ValueError(f"unknown simulator {setup.simulator!r}; choose one of {', '.join(SIMULATORS)}")
         self.setup = setup
         spec = AgentSpec.parse(setup.agent)
+        if spec.run_dir is None and setup.act_by != "actor":
+            raise ValueError(f"act_by {setup.act_by!r} needs a trained run; {setup.agent} has no critic")
         env = EnvConfig(**spec.env()) if spec.run_dir else EnvConfig()
         options = {**env.task_options(), "track": setup.track, "simulator": setup.simulator,
                    "obstacles": setup.obstacles, "start": "line"}
@@ -156,7 +163,7 @@ class Evaluator:
         if setup.time_limit is not None:
             options["time_limit"] = setup.time_limit
         if spec.run_dir is not None:
-            self.policy = spec.policy()
+            self.policy = spec.policy(setup.act_by)
             options["num_beams"] = beams_read(self.policy.meta)
         self.env = suite.load(env.task, **options)
         task, self.sim = self.env.task, self.env.physics.sim

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 from f1tenth_mj import files
 from f1tenth_mj.planners.modification import policy_vector
 from f1tenth_mj.rl.config import NetworkConfig
+from f1tenth_mj.rl.ensemble import make_population_critic
 from f1tenth_mj.rl.factories import make_actor
 
 log = logging.getLogger(__name__)
@@ -180,6 +181,40 @@ class Policy:
         with torch.no_grad():
             out = self.actor(TensorDict(observation=torch.from_numpy(vector)))
         return out["action"].numpy().astype(np.float32)
+
+
+class CriticPolicy:
+    """A diagnostic policy: the action among `candidates` evenly spaced in [-1, 1] that the run's twin critics
+    value most (the larger of min(Q1, Q2)), the actor unused. Whether the critic knows better than the actor it
+    trained: if this policy completes more laps than the actor, the actor is what falls short."""
+
+    def __init__(self, critic: torch.nn.Module, meta: Mapping[str, Any], candidates: int = 81):
+        if candidates < 2:
+            raise ValueError(f"a critic policy needs at least 2 candidate actions, got {candidates}")
+        self.critic = critic.eval()
+        self.meta = dict(meta)
+        self.actions = torch.linspace(-1.0, 1.0, candidates).reshape(1, -1, 1).expand(2, -1, meta["action_dim"])
+
+    def __call__(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        vector = torch.from_numpy(policy_vector(observation))
+        observations = vector.expand(*self.actions.shape[:2], vector.numel())
+        with torch.no_grad():
+            values = self.critic(TensorDict(action=self.actions, observation=observations))["state_action_value"]
+        best = values.min(dim=0).values.reshape(-1).argmax()
+        return self.actions[0, best].numpy().astype(np.float32)
+
+
+def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = None, candidates: int = 81) -> CriticPolicy:
+    """The CriticPolicy of a checkpoint file (identity checked as load_checkpoint): its twin critics, stacked as
+    the population networks stack members."""
+    torch.set_num_threads(1)
+    state = load_checkpoint(path, expected_meta)
+    meta = state["meta"]
+    network = NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
+    critic = make_population_critic(2, meta["obs_dim"], meta["action_dim"], network)
+    prefix = "qvalue_network_params."
+    critic.load_state_dict({key[len(prefix):]: value for key, value in state["loss"].items() if key.startswith(prefix)})
+    return CriticPolicy(critic, meta, candidates)
 
 
 def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
