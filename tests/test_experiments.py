@@ -69,6 +69,19 @@ def test_rerun_skips_finished_work(tiny):
     assert mtimes(out / "eval") | mtimes(out / "runs") == before
 
 
+def test_an_evaluation_recorded_before_newer_setup_fields_keeps_its_episodes(tiny):
+    """Setup fields added since (preset changes, acting by the critic) are recorded only when set, so the records
+    of committed evaluations still match and a rerun runs nothing."""
+    protocol, out, _ = tiny
+    for record in (out / "eval").rglob("evaluation.json"):
+        stored = json.loads(record.read_text())
+        assert "preset_changes" not in stored["setup"] and "act_by" not in stored["setup"]
+    before = mtimes(out / "eval")
+    lines = rerun(protocol, out)
+    assert any(line.endswith(" 0 episodes to run in 0 units") for line in lines)
+    assert mtimes(out / "eval") == before
+
+
 def test_no_absolute_path_is_written(tiny):
     _, out, _ = tiny
     for path in out.rglob("*"):
