@@ -315,20 +315,14 @@ def evaluated_checkpoint(root: Path, run: Run) -> dict:
             "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-_RECORDED_WHEN_SET = ("preset_changes", "act_by")
-"""Setup fields newer than the first evaluation records: recorded only when not at their defaults, so that an
-evaluation recorded before them still matches (and keeps its episodes)."""
-
-
 def evaluation_record(root: Path, evaluation: Evaluation) -> dict:
-    """What `evaluation.json` records of an evaluation: its setup besides the track, and the checkpoint evaluated,
-    as plain JSON values (as it reads back)."""
-    defaults = benchmark.Setup(agent="", track="", simulator="", obstacles=False, seed=0)
+    """What `evaluation.json` records of an evaluation: its setup besides the track (its newer fields only when
+    set, benchmark.newer_settings), and the checkpoint evaluated."""
     setup = {key: value for key, value in dataclasses.asdict(evaluation.setup).items()
-             if not (key in _RECORDED_WHEN_SET and value == getattr(defaults, key))}
+             if key not in benchmark.NEWER_FIELDS}
     del setup["track"]  # one track per results folder, checked against protocol.json
-    record = {"setup": setup, "checkpoint": evaluated_checkpoint(root, evaluation.run) if evaluation.run else None}
-    return json.loads(json.dumps(record))
+    setup.update(benchmark.newer_settings(evaluation.setup))
+    return {"setup": setup, "checkpoint": evaluated_checkpoint(root, evaluation.run) if evaluation.run else None}
 
 
 def evaluate_episodes(setup: benchmark.Setup, indices: list[int]) -> list[dict]:

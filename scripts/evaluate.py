@@ -66,12 +66,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         get_preset(args.preset or DEFAULT_PRESET, args.preset_changes)
         if args.act_by != "actor" and any(spec.run_dir is None for spec in args.specs):
             raise ValueError(f"--act-by {args.act_by} needs trained runs; a baseline has no critic")
-        # Recorded only when given, so an interrupted evaluation from before the flag still resumes.
         args.folder = ResultsFolder(args.out, dict(
             agents=args.agents, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
             seed=args.seed, time_limit=args.time_limit, preset=args.preset, laps=args.laps,
-            **({"preset_changes": args.preset_changes} if args.preset_changes else {}),
-            **({"act_by": args.act_by} if args.act_by != "actor" else {})))
+            **benchmark.newer_settings(benchmark.setup_from_flags(args.agents[0], args))))
         args.folder.check(args.force)
         cli_errors.check_writable(args.out)
     return args

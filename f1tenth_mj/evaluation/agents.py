@@ -16,9 +16,9 @@ from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
+"""Agent names that need no training run."""
 ACTING = ("actor", "critic")
 """How a trained agent picks its action: by its actor, or (a diagnostic) by its twin critics' best of 81 actions."""
-"""Agent names that need no training run."""
 
 
 class Baseline:

@@ -112,6 +112,19 @@ class Setup:
     """How a trained agent acts (agents.ACTING): its actor, or its critics' best action (a diagnostic)."""
 
 
+NEWER_FIELDS = ("preset_changes", "act_by")
+"""Setup fields newer than the first evaluation records (of evaluate.py and the protocol): recorded only when
+set, so that a record written before them still matches and its evaluation keeps its episodes."""
+
+
+def newer_settings(setup: Setup) -> dict:
+    """The NEWER_FIELDS of a setup that are not at their defaults, as plain JSON values (preset changes as an
+    object)."""
+    defaults = {field.name: field.default for field in dataclasses.fields(Setup)}
+    values = {"preset_changes": dict(setup.preset_changes), "act_by": setup.act_by}
+    return {key: values[key] for key in NEWER_FIELDS if getattr(setup, key) != defaults[key]}
+
+
 def add_setup_flags(parser) -> None:
     """Adds the command-line flags of a Setup besides its agent: --track, --simulator, --obstacles, --seed,
     --time-limit, --preset, --preset-changes, --act-by."""

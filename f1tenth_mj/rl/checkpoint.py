@@ -183,6 +183,15 @@ class Policy:
         return out["action"].numpy().astype(np.float32)
 
 
+def _load_for_acting(path: Path, expected_meta: Mapping[str, Any] | None) -> tuple[dict, dict, NetworkConfig]:
+    """A checkpoint read to drive a task (load_checkpoint), its meta and its networks' shape. Sets torch to one
+    thread: a 2 x 200 network on one observation only pays for more (and evaluation workers share the cores)."""
+    torch.set_num_threads(1)
+    state = load_checkpoint(path, expected_meta)
+    meta = state["meta"]
+    return state, meta, NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
+
+
 class CriticPolicy:
     """A diagnostic policy: the action among `candidates` evenly spaced in [-1, 1] that the run's twin critics
     value most (the larger of min(Q1, Q2)), the actor unused. Whether the critic knows better than the actor it
@@ -207,10 +216,7 @@ class CriticPolicy:
 def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = None, candidates: int = 81) -> CriticPolicy:
     """The CriticPolicy of a checkpoint file (identity checked as load_checkpoint): its twin critics, stacked as
     the population networks stack members."""
-    torch.set_num_threads(1)
-    state = load_checkpoint(path, expected_meta)
-    meta = state["meta"]
-    network = NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
+    state, meta, network = _load_for_acting(path, expected_meta)
     critic = make_population_critic(2, meta["obs_dim"], meta["action_dim"], network)
     prefix = "qvalue_network_params."
     critic.load_state_dict({key[len(prefix):]: value for key, value in state["loss"].items() if key.startswith(prefix)})
@@ -218,13 +224,8 @@ def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
 
 
 def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
-    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint).
-    Sets torch to one thread: a 2 x 200 network on one observation only pays for more (and evaluation workers
-    share the cores)."""
-    torch.set_num_threads(1)
-    state = load_checkpoint(path, expected_meta)
-    meta = state["meta"]
-    network = NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
+    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint)."""
+    state, meta, network = _load_for_acting(path, expected_meta)
     actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
     actor.load_state_dict(state["actor"])
     return Policy(actor, meta)
