@@ -121,3 +121,93 @@ def test_physics_failure_transitions_are_not_stored():
     buffer.extend(step.select(*BUFFER_KEYS), keep=step["next", "physics_failure"].reshape(-1) < 0.5)
     assert buffer.sizes.tolist() == [1, 1, 0]
     assert "lap_time" not in buffer.member_state(0)["transitions"]["next"]
+
+
+def _episode_steps(rewards, ends):
+    """Consecutive transitions of one member: step i goes from observation i to i + 1 with rewards[i];
+    ends[i] is "", "crash" (terminated) or "limit" (truncated); an episode after an end starts at a new
+    observation (offset by 100), as a reset does."""
+    obs, rows = 0.0, []
+    for reward, end in zip(rewards, ends):
+        rows.append((obs, obs + 1, reward, end == "crash", end == "limit"))
+        obs = obs + 100 if end else obs + 1
+    n = len(rows)
+    column = lambda i: torch.tensor([r[i] for r in rows])  # noqa: E731
+    return TensorDict(
+        {
+            "observation": column(0)[:, None].expand(n, OBS_DIM).clone(),
+            "action": torch.zeros(n, 1),
+            "next": {
+                "observation": column(1)[:, None].expand(n, OBS_DIM).clone(),
+                "reward": column(2)[:, None].float(),
+                "terminated": column(3)[:, None],
+                "truncated": column(4)[:, None],
+                "done": (column(3) | column(4))[:, None],
+            },
+        },
+        batch_size=[n],
+    )
+
+
+def _stored(steps, capacity, keep=None):
+    buffer = PopulationReplay(members=1, capacity=capacity, seed=0)
+    for i in range(steps.shape[0]):
+        buffer.extend(steps[i : i + 1], keep=torch.tensor([True if keep is None else keep[i]]))
+    return buffer
+
+
+def _sample_all(buffer, n_step, gamma):
+    """Every stored transition as an n-step sample, by its starting observation."""
+    batch = buffer.sample(2000, n_step=n_step, gamma=gamma)[0]
+    return {float(batch["observation"][i, 0]): batch[i] for i in range(batch.shape[0])}
+
+
+def test_n_step_returns_stop_at_the_episode_end_and_the_newest_transition():
+    gamma = 0.5
+    steps = _episode_steps([1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0], ["", "", "crash", "", "limit", "", ""])
+    samples = _sample_all(_stored(steps, capacity=20), n_step=3, gamma=gamma)
+    first = samples[0.0]  # 0 -> 3 ends in the crash after three rewards: no bootstrap
+    assert first["next", "reward"].item() == 1 + 0.5 * 2 + 0.25 * 4
+    assert first["steps_to_next_obs"].item() == 3 and first["next", "terminated"].item()
+    assert first["next", "observation"][0].item() == 3.0
+    second = samples[1.0]  # the crash cuts it to two steps
+    assert second["next", "reward"].item() == 2 + 0.5 * 4 and second["steps_to_next_obs"].item() == 2
+    new_episode = samples[102.0]  # truncated after two steps: bootstraps from the last observation with gamma**2
+    assert new_episode["next", "reward"].item() == 8 + 0.5 * 16 and new_episode["steps_to_next_obs"].item() == 2
+    assert new_episode["next", "truncated"].item() and not new_episode["next", "terminated"].item()
+    assert new_episode["next", "observation"][0].item() == 104.0
+    newest = samples[204.0]  # nothing stored after it yet: its one step
+    assert newest["steps_to_next_obs"].item() == 1 and newest["next", "reward"].item() == 64.0
+    assert samples[203.0]["steps_to_next_obs"].item() == 2
+
+
+def test_n_step_returns_follow_the_ring_and_skip_a_dropped_transition():
+    gamma = 0.9
+    steps = _episode_steps([1.0] * 9, [""] * 9)
+    # The transition from 6 is dropped (as a physics failure is), so 5's chain stops there; capacity 6 holds
+    # the last six kept (2-5, then 7 and 8 over the oldest), so 7's follower and 5's are across the ring's end.
+    keep = [True] * 6 + [False] + [True] * 2
+    samples = _sample_all(_stored(steps, capacity=6, keep=keep), n_step=3, gamma=gamma)
+    assert sorted(samples) == [2.0, 3.0, 4.0, 5.0, 7.0, 8.0]
+    assert samples[3.0]["steps_to_next_obs"].item() == 3  # 3 -> 6 through the wrapped ring
+    assert samples[3.0]["next", "reward"].item() == pytest.approx(1 + gamma + gamma**2)
+    assert samples[4.0]["steps_to_next_obs"].item() == 2 and samples[5.0]["steps_to_next_obs"].item() == 1
+    assert samples[7.0]["steps_to_next_obs"].item() == 2 and samples[8.0]["steps_to_next_obs"].item() == 1
+
+
+def test_one_step_sampling_draws_the_stored_transitions_unchanged():
+    steps = _episode_steps([1.0, 2.0, 4.0], ["", "", ""])
+    plain, n_step = _stored(steps, capacity=5).sample(50), _stored(steps, capacity=5).sample(50, n_step=1, gamma=0.5)
+    assert "steps_to_next_obs" not in plain.keys()
+    assert (plain == n_step).all()
+
+
+def test_td3_target_discounts_an_n_step_sample_by_gamma_to_its_steps():
+    loss = _loss()
+    batch = _transitions(terminated=[False, False], truncated=[False, False])
+    batch["steps_to_next_obs"] = torch.tensor([[1.0], [3.0]])
+    _, info = loss.value_loss(batch)
+    gamma = OptimConfig().gamma
+    target, next_value = info["target_value"], info["next_state_value"]
+    torch.testing.assert_close(target[0], 0.25 + gamma * next_value[0])
+    torch.testing.assert_close(target[1], 0.25 + gamma**3 * next_value[1])

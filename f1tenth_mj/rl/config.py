@@ -128,6 +128,8 @@ class OptimConfig:
     """Transitions per mini-batch."""
     updates_per_step: int = 1
     """Critic updates per environment step (the actor and targets every policy_delay of them)."""
+    n_step: int = 1
+    """Rewards summed before the critics' target bootstraps: 1 is TD3's one-step target, n the n-step return."""
 
 
 @dataclasses.dataclass
@@ -164,6 +166,7 @@ class TrainConfig:
             "optim.batch_size": self.optim.batch_size,
             "optim.policy_delay": self.optim.policy_delay,
             "optim.updates_per_step": self.optim.updates_per_step,
+            "optim.n_step": self.optim.n_step,
             "optim.exploration_hold": self.optim.exploration_hold,
             "logging.checkpoint_every": self.logging.checkpoint_every,
             "logging.log_every": self.logging.log_every,

@@ -4,6 +4,11 @@ Member k's transitions are `storage[k, :size[k]]`, written in a ring at its own 
 a transition (a physics failure never reaches the buffer) stays exact while the others go on. Each member
 samples its own indices, uniformly over its own transitions, from the buffer's generator: TorchRL's samplers
 draw from the pooled storage of all members instead, which would mix agents.
+
+A sample can carry n-step returns (Ape-X, D4PG): each drawn transition is followed through the member's
+next n - 1 stored steps of the same episode, its reward becomes their discounted sum, its next observation
+and end flags the last one's, and "steps_to_next_obs" tells TorchRL's TD(0) target to bootstrap with gamma**k.
+The buffer itself keeps one-step transitions, so its content and checkpoints do not depend on n.
 """
 
 from __future__ import annotations
@@ -40,14 +45,41 @@ class PopulationReplay:
             self._storage[members, self.writes[members] % self.capacity] = transition[members]
             self.writes[members] += 1
 
-    def sample(self, batch_size: int) -> TensorDictBase:
-        """batch_size transitions of every member, drawn uniformly with replacement: batch (members, batch_size)."""
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 1.0) -> TensorDictBase:
+        """batch_size transitions of every member, drawn uniformly with replacement: batch (members, batch_size);
+        with n_step > 1, each as the n-step transition that starts with it (gamma discounts its rewards)."""
         sizes = self.sizes
         if self._storage is None or int(sizes.min()) == 0:
             raise ValueError(f"every member needs a stored transition before sampling, sizes {sizes.tolist()}")
+        if n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {n_step}")
         draws = torch.rand(self.members, batch_size, generator=self.generator)
         index = (draws * sizes[:, None]).long()
-        return self._storage[torch.arange(self.members)[:, None], index]
+        rows = torch.arange(self.members)[:, None]
+        batch = self._storage[rows, index]
+        if n_step > 1:
+            self._extend_returns(batch, rows, index, n_step, gamma)
+        return batch
+
+    def _extend_returns(self, batch: TensorDictBase, rows, index, n_step: int, gamma: float) -> None:
+        """Turn the one-step batch drawn at `index` into n-step transitions, in place."""
+        # Transitions stored after each drawn one: a follower exists only that many steps ahead.
+        later = ((self.writes[:, None] - 1) % self.capacity - index) % self.capacity
+        after = batch["next"]
+        going = ~after["done"]
+        steps = torch.ones_like(after["reward"])
+        for ahead in range(1, n_step):
+            follower = self._storage[rows, (index + ahead) % self.capacity]
+            # A follower of the same episode starts where the chain ends: a physics failure drops its
+            # transition, and the next stored one then starts a new episode elsewhere.
+            chained = going & (later >= ahead)[..., None]
+            chained &= (follower["observation"] == after["observation"]).all(-1, keepdim=True)
+            after["reward"] = after["reward"] + torch.where(chained, gamma**ahead * follower["next", "reward"], 0.0)
+            for key in ("observation", "done", "terminated", "truncated"):
+                after[key] = torch.where(chained, follower["next", key], after[key])
+            steps = steps + chained
+            going = chained & ~follower["next", "done"]
+        batch["steps_to_next_obs"] = steps
 
     def member_state(self, member: int) -> dict[str, Any]:
         """Member's transitions (oldest first) and write count, as plain tensors."""

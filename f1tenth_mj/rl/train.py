@@ -8,10 +8,10 @@ once per agent. One agent is a population of one (`train`).
 Each step, every member takes one action (uniform or actor-plus-noise during the warm-up, actor plus noise
 after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
 `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
-and target networks every `optim.policy_delay` of them). Each member keeps its own run folder: config,
-episodes.csv, updates.csv and checkpoints that evaluate and resume like a single run's. A checkpoint holds,
-for its member, everything needed to continue exactly, its running episode included (replayed from its
-seeded start on resume).
+and target networks every `optim.policy_delay` of them), whose targets are `optim.n_step`-step returns. Each
+member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
+like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
+episode included (replayed from its seeded start on resume).
 """
 
 from __future__ import annotations
@@ -291,7 +291,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 counters["updates"] += 1
                 try:
                     critic_loss, actor_loss = td3_update(
-                        buffer.sample(shared.optim.batch_size), loss, critic_optim, actor_optim, target_updater,
+                        buffer.sample(shared.optim.batch_size, shared.optim.n_step, shared.optim.gamma),
+                        loss, critic_optim, actor_optim, target_updater,
                         update_actor=counters["updates"] % shared.optim.policy_delay == 0,
                     )  # fmt: skip
                 except NonFiniteLoss as error:
