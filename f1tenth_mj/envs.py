@@ -370,12 +370,13 @@ def make_environment(
     start=None,
     preset: str | Preset = DEFAULT_PRESET,
     waypoints: Waypoints | None = None,
+    crash_margin: float | None = None,
 ) -> control.Environment:
     """A dm_env environment of one reward signal on one track and simulator, under a preset (presets.PRESETS).
 
     Every other keyword left None takes the preset's value: num_beams (replaces the preset's SimConfig beams),
     params, config, lookahead, speed_rule (planners.modification.SPEED_RULES), start (STARTS or an (x, y, yaw)
-    pose), time_limit. waypoints: the reference path of the "waypoints" follower and obstacle rule (default the
+    pose), time_limit, crash_margin (SimConfig.crash_margin). waypoints: the reference path of the "waypoints" follower and obstacle rule (default the
     racing line resampled every preset.waypoint_spacing).
     """
     preset = get_preset(preset) if isinstance(preset, str) else preset
@@ -383,6 +384,8 @@ def make_environment(
     config = config or preset.sim
     if num_beams is not None:
         config = dataclasses.replace(config, num_beams=num_beams)
+    if crash_margin is not None:
+        config = dataclasses.replace(config, crash_margin=crash_margin)
     lookahead = preset.lookahead if lookahead is None else lookahead
     course = load_course(str(track), params)
     if obstacles and preset.obstacle_rule != "waypoints":

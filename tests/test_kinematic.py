@@ -112,6 +112,20 @@ def test_an_obstacle_ahead_is_a_crash(sim, porto):
     assert not sim.reset().crashed
 
 
+def test_a_crash_margin_makes_a_near_pass_a_crash(porto):
+    x, y, yaw = porto.start_pose
+    # A square 5 cm beside the body: clear of the body, inside a 10 cm margin.
+    offset = PARAMS.width / 2 + 0.05 + SimConfig().obstacle_size / 2
+    square = [[x - offset * math.sin(yaw), y + offset * math.cos(yaw), yaw]]
+    assert not KinematicSim(porto).reset(obstacles=square).crashed
+    assert KinematicSim(porto, config=SimConfig(crash_margin=0.1)).reset(obstacles=square).crashed
+    assert not KinematicSim(porto, config=SimConfig(crash_margin=0.04)).reset(obstacles=square).crashed
+    with pytest.raises(ValueError, match="crash_margin 0.1 needs the footprint"):
+        SimConfig(crash_margin=0.1, collision="point")
+    with pytest.raises(ValueError, match="crash_margin must be"):
+        SimConfig(crash_margin=-0.1)
+
+
 def test_nan_reference_is_a_physics_failure(sim):
     sim.reset()
     state = sim.step(float("nan"), 0.0)

@@ -125,3 +125,18 @@ def test_every_config_field_is_a_flag_with_help():
     assert all(action.help for action in parser._actions if action.dest != "help")
     with pytest.raises(ValueError, match="optim.batch_size must be >= 1, got 0"):
         apply_flags(TrainConfig(), parser.parse_args(["--batch-size", "0"]))
+
+
+def test_a_crash_margin_is_trained_with_and_raced_without():
+    import tasks
+    from f1tenth_mj.rl.config import EnvConfig
+
+    config = EnvConfig(simulator="kinematic", crash_margin=0.1, start="random")
+    trained = tasks.load(config.task, **config.task_options())
+    raced = tasks.load(config.task, **config.race_options())
+    assert trained.physics.sim.config.crash_margin == 0.1 and trained.task.start == "random"
+    assert raced.physics.sim.config.crash_margin == 0.0 and raced.task.start == "line"
+    with pytest.raises(ValueError, match="kinematic simulator's"):
+        tasks.load(config.task, **{**config.task_options(), "simulator": "mujoco"})
+    with pytest.raises(ValueError, match="env.crash_margin"):
+        TrainConfig.from_dict({"env": {"crash_margin": -0.1}})

@@ -167,8 +167,8 @@ class Evaluator:
         if spec.run_dir is None and setup.act_by != "actor":
             raise ValueError(f"act_by {setup.act_by!r} needs a trained run; {setup.agent} has no critic")
         env = EnvConfig(**spec.env()) if spec.run_dir else EnvConfig()
-        options = {**env.task_options(), "track": setup.track, "simulator": setup.simulator,
-                   "obstacles": setup.obstacles, "start": "line"}
+        options = {**env.race_options(), "track": setup.track, "simulator": setup.simulator,
+                   "obstacles": setup.obstacles}
         if setup.preset is not None or setup.preset_changes:
             # A named preset replaces the run's (and its changes); changes alone go on top of the run's own.
             base = {} if setup.preset is not None else env.preset_changes

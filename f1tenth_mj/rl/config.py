@@ -45,6 +45,9 @@ class EnvConfig:
     """Where training episodes start: line, random (anywhere on the center line), or preset (the preset's)."""
     num_beams: int = 0
     """Range-finder beams, or 0 for the preset's (the paper: 10)."""
+    crash_margin: float = 0.0
+    """Clearance (m) round the car's footprint that counts as a crash in training, a margin the agent learns to
+    keep (kinematic simulator); it races, as it is evaluated, with its body as the crash test."""
     preset_changes: dict = dataclasses.field(default_factory=dict)
     """Changes to the preset's settings by field, as JSON (e.g. {"obstacle_rule": "passable", "sim.collision":
     "footprint"}): a rung between presets; {} for none."""
@@ -63,7 +66,16 @@ class EnvConfig:
             options["start"] = self.start
         if self.num_beams:
             options["num_beams"] = self.num_beams
+        if self.crash_margin:
+            options["crash_margin"] = self.crash_margin
         return options
+
+    def race_options(self) -> dict:
+        """The task options an agent of this config races in: its training task's from the start line, the
+        training-only settings (start, crash margin) left out."""
+        options = self.task_options()
+        options.pop("crash_margin", None)
+        return {**options, "start": "line"}
 
 
 @dataclasses.dataclass
@@ -175,6 +187,8 @@ class TrainConfig:
         for name, value in positive.items():
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
+        if not 0 <= self.env.crash_margin < 1:
+            raise ValueError(f"env.crash_margin must be in [0, 1) m, got {self.env.crash_margin}")
         if self.env.num_beams < 0:
             raise ValueError(f"env.num_beams must be >= 0 (0: the preset's), got {self.env.num_beams}")
         if self.collector.warmup_steps < 0:

@@ -49,6 +49,9 @@ class SimConfig:
     samples per beam on the map grid, the reading max_range j / march_steps at the first blocked sample j)."""
     march_steps: int = 20
     """Samples per beam of the "march" range finder."""
+    crash_margin: float = 0.0
+    """Clearance (m) round the body that the kinematic simulator's "footprint" crash test counts as the body (0:
+    the body itself): a margin a training run can make its agent keep (rl.config.EnvConfig.crash_margin)."""
 
     def __post_init__(self):
         steps = self.control_dt / self.physics_dt
@@ -66,6 +69,11 @@ class SimConfig:
             raise ValueError(f"unknown range_finder {self.range_finder!r}; choose one of {', '.join(RANGE_FINDERS)}")
         if self.march_steps < 1:
             raise ValueError(f"march_steps must be >= 1, got {self.march_steps}")
+        if not 0 <= self.crash_margin < 1:
+            raise ValueError(f"crash_margin must be in [0, 1) m, got {self.crash_margin}")
+        if self.crash_margin and self.collision != "footprint":
+            raise ValueError(f"crash_margin {self.crash_margin} needs the footprint crash test; the {self.collision!r} "
+                             "test has its own point_clearance")
 
     @property
     def beam_angles(self) -> np.ndarray:

@@ -117,7 +117,8 @@ class BatchedKinematic:
         self.data = mujoco.MjData(self.model)
         self.rays = RayCaster(self.model, self.config)
         self.bounds = world_bounds(track)
-        self._half = (self.params.length / 2, self.params.width / 2)
+        margin = self.config.crash_margin
+        self._half = (self.params.length / 2 + margin, self.params.width / 2 + margin)
         self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
         self._point = self.config.collision == "point"

@@ -341,6 +341,9 @@ class MujocoSim(Simulator):
                 f"the MuJoCo car needs its centre of gravity between its axles (lf={p.lf}, lr={p.lr}): an axle "
                 "under it carries next to no load (the paper_code preset's car is a point for the kinematic simulator)"
             )
+        if self.config.crash_margin:
+            raise ValueError(f"crash_margin {self.config.crash_margin} is the kinematic simulator's: MuJoCo's crash "
+                             "test is its chassis touching something")
         spec = scene_lib.track_spec(track, num_obstacle_slots=max(self.config.num_obstacles),
                                     obstacle_size=self.config.obstacle_size)
         # The whole scene, walls and obstacles, for the range finder (its data follows the obstacles at reset).
