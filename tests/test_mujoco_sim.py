@@ -235,6 +235,20 @@ def test_obstacle_ahead_is_seen_and_crashed_into(sim, stadium):
     assert not sim.reset().crashed
 
 
+def test_a_crash_margin_makes_a_near_pass_a_crash(sim, stadium):
+    x, y, yaw = stadium.start_pose
+    # A square 5 cm beside the body: clear of the chassis, inside a 10 cm margin.
+    offset = PARAMS.width / 2 + 0.05 + sim.config.obstacle_size / 2
+    square = [[x - offset * math.sin(yaw), y + offset * math.cos(yaw), yaw]]
+    margin = MujocoSim(stadium, config=SimConfig(crash_margin=0.1))
+    assert not sim.reset(obstacles=square).crashed
+    assert margin.reset(obstacles=square).crashed
+    state = margin.reset()  # in the clear, the margin meets nothing
+    for _ in range(20):
+        state = margin.step(2.0, 0.0, 10)
+    assert not state.crashed and state.progress > 2.0
+
+
 def test_nan_reference_ends_the_episode_as_a_physics_failure(sim):
     sim.reset()
     sim.step(2.0, 0.0, 10)

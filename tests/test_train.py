@@ -136,7 +136,5 @@ def test_a_crash_margin_is_trained_with_and_raced_without():
     raced = tasks.load(config.task, **config.race_options())
     assert trained.physics.sim.config.crash_margin == 0.1 and trained.task.start == "random"
     assert raced.physics.sim.config.crash_margin == 0.0 and raced.task.start == "line"
-    with pytest.raises(ValueError, match="kinematic simulator's"):
-        tasks.load(config.task, **{**config.task_options(), "simulator": "mujoco"})
     with pytest.raises(ValueError, match="env.crash_margin"):
         TrainConfig.from_dict({"env": {"crash_margin": -0.1}})

@@ -47,7 +47,7 @@ class EnvConfig:
     """Range-finder beams, or 0 for the preset's (the paper: 10)."""
     crash_margin: float = 0.0
     """Clearance (m) round the car's footprint that counts as a crash in training, a margin the agent learns to
-    keep (kinematic simulator); it races, as it is evaluated, with its body as the crash test."""
+    keep; it races, as it is evaluated, with its body as the crash test."""
     preset_changes: dict = dataclasses.field(default_factory=dict)
     """Changes to the preset's settings by field, as JSON (e.g. {"obstacle_rule": "passable", "sim.collision":
     "footprint"}): a rung between presets; {} for none."""

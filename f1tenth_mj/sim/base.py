@@ -50,8 +50,8 @@ class SimConfig:
     march_steps: int = 20
     """Samples per beam of the "march" range finder."""
     crash_margin: float = 0.0
-    """Clearance (m) round the body that the kinematic simulator's "footprint" crash test counts as the body (0:
-    the body itself): a margin a training run can make its agent keep (rl.config.EnvConfig.crash_margin)."""
+    """Clearance (m) round the body that the "footprint" crash test counts as the body (0: the body itself): a
+    margin a training run can make its agent keep (rl.config.EnvConfig.crash_margin)."""
 
     def __post_init__(self):
         steps = self.control_dt / self.physics_dt
@@ -81,6 +81,13 @@ class SimConfig:
         if self.num_beams == 1:
             return np.zeros(1)
         return np.linspace(-self.fov / 2, self.fov / 2, self.num_beams)
+
+
+def crash_box(params, config: SimConfig) -> tuple[float, float]:
+    """Half extents (along, across) of the box the "footprint" crash test takes for the car: its body, grown by
+    config.crash_margin on every side."""
+    margin = config.crash_margin
+    return params.length / 2 + margin, params.width / 2 + margin
 
 
 @dataclasses.dataclass

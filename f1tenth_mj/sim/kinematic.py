@@ -22,7 +22,7 @@ import numpy as np
 
 from f1tenth_mj import scene
 from f1tenth_mj.line import Projection
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, in_world, outside_error, world_bounds
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import arc_step, lap_completed
 from f1tenth_mj.sim.rays import RayCaster
@@ -117,8 +117,7 @@ class BatchedKinematic:
         self.data = mujoco.MjData(self.model)
         self.rays = RayCaster(self.model, self.config)
         self.bounds = world_bounds(track)
-        margin = self.config.crash_margin
-        self._half = (self.params.length / 2 + margin, self.params.width / 2 + margin)
+        self._half = crash_box(self.params, self.config)
         self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
         self._point = self.config.collision == "point"

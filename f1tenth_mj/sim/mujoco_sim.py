@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from f1tenth_mj import scene as scene_lib
 from f1tenth_mj.sim import car_model
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, in_world, outside_error, world_bounds
+from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import LapCounter
 from f1tenth_mj.sim.rays import WALL_GROUP, Boxes, RayCaster
@@ -28,6 +28,9 @@ SETTLE_TIME = 0.3
 
 # Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
 _WALL_REACH_MARGIN = 0.2
+
+# Cell (m) of the grid that lists the boxes a crash margin's grown box can meet.
+_MARGIN_CELL = 0.25
 
 # Most travel (m) at max_speed in one physics step: below the contact margin plus half a 0.05 m wall, so that
 # the chassis box is always caught inside a wall's near half (a faster car takes more, shorter steps).
@@ -341,9 +344,6 @@ class MujocoSim(Simulator):
                 f"the MuJoCo car needs its centre of gravity between its axles (lf={p.lf}, lr={p.lr}): an axle "
                 "under it carries next to no load (the paper_code preset's car is a point for the kinematic simulator)"
             )
-        if self.config.crash_margin:
-            raise ValueError(f"crash_margin {self.config.crash_margin} is the kinematic simulator's: MuJoCo's crash "
-                             "test is its chassis touching something")
         spec = scene_lib.track_spec(track, num_obstacle_slots=max(self.config.num_obstacles),
                                     obstacle_size=self.config.obstacle_size)
         # The whole scene, walls and obstacles, for the range finder (its data follows the obstacles at reset).
@@ -366,6 +366,13 @@ class MujocoSim(Simulator):
             # The chassis still meets the walls in the physics, and a car pinned to a wall has crashed too.
             touching = self.car.crash_test
             self.car.crash_test = lambda: touching() or bool(self.grid.blocked(self.car.pose[:2]))
+        elif self.config.crash_margin:
+            # Contacts cannot see a margin: the grown box is tested against the walls and squares as the
+            # kinematic simulator tests its footprint.
+            half, boxes = crash_box(self.params, self.config), self.rays.boxes
+            index = boxes.index(reach=math.hypot(*half), cell_size=_MARGIN_CELL)
+            touching = self.car.crash_test
+            self.car.crash_test = lambda: touching() or bool(boxes.overlaps(index, self.car.pose[None], half)[0])
         self._state: SimState | None = None
         self.reset()
 
@@ -392,6 +399,7 @@ class MujocoSim(Simulator):
         if self.grid is not None:
             self.grid.set_obstacles(obstacles)
         mujoco.mj_kinematics(self.scene_model, self.scene_data)
+        self.rays.boxes.refresh(self.scene_data)  # before the crash test of a margin reads them
         self.car.forward()
         pose = self.car.pose
         trusted = self._trusted(pose)
