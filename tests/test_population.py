@@ -175,6 +175,21 @@ def test_a_spread_of_noise_scales_gives_each_episode_its_own_std_and_resumes_it(
     assert resumed.episode_std[calm] == 0.3
 
 
+def test_a_decaying_noise_shrinks_linearly_to_its_final_share_and_stays_there():
+    noise = ExplorationNoise("ou", 0.3, seeds=[0], final=0.1, steps=1000)
+    for step, std in ((0, 0.3), (500, 0.165), (1000, 0.03), (5000, 0.03)):
+        noise.reset([0], step)
+        assert noise.episode_std[0] == pytest.approx(std)
+    draws = np.array([noise.sample()[0, 0] for _ in range(3000)])
+    assert draws.std() == pytest.approx(0.03, rel=0.2)
+    spread = ExplorationNoise("ou", 0.3, seeds=[0], spread=True, final=0.5, steps=100)
+    tops = []
+    for _ in range(100):
+        spread.reset([0], 100)
+        tops.append(spread.episode_std[0])
+    assert 0.14 < max(tops) <= 0.15  # the spread draws below the decayed std
+
+
 def test_replay_keeps_members_apart_and_round_trips():
     buffer = PopulationReplay(members=2, capacity=5, seed=0)
     for i in range(8):  # member 0 wraps its ring, member 1 keeps every other step

@@ -136,6 +136,8 @@ class OptimConfig:
     """Mean reversion of the Ornstein-Uhlenbeck noise per decision."""
     exploration_spread: bool = False
     """Draw each episode's noise std uniformly from [0, exploration_noise] (a spread of scales, as Ape-X's actors)."""
+    exploration_final: float = 1.0
+    """The noise std at the run's last step, as a share of exploration_noise, reached linearly from the first (1: constant)."""
     batch_size: int = 100
     """Transitions per mini-batch."""
     updates_per_step: int = 1
@@ -201,6 +203,8 @@ class TrainConfig:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
+        if self.optim.exploration_final < 0:
+            raise ValueError(f"optim.exploration_final must be >= 0, got {self.optim.exploration_final}")
         if self.optim.exploration_noise < 0:
             raise ValueError(f"optim.exploration_noise must be >= 0, got {self.optim.exploration_noise}")
         if not 0 < self.optim.exploration_theta <= 1:

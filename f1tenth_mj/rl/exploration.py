@@ -9,6 +9,10 @@ one scale.
 With `spread`, each episode draws its own std uniformly from [0, std], as the actors of distributed RL spread
 their noise scales (Ape-X): some episodes stay near the policy and live long enough to meet the obstacles
 further round the lap, others explore far from it.
+
+With `final` below 1, the std an episode starts with shrinks linearly over the run, to `final` of it at step
+`steps`: early data explores, late data stays near the policy, where the critic must rank the fine differences
+between a pass and a graze.
 """
 
 from __future__ import annotations
@@ -28,23 +32,30 @@ class ExplorationNoise:
     """Noise of one action per member, reset at each member's episode start."""
 
     def __init__(self, kind: str, std: float, seeds: Sequence[int], action_dim: int = 1, hold: int = 5, theta: float = 0.15,
-                 spread: bool = False):
+                 spread: bool = False, final: float = 1.0, steps: int = 1):
         if kind not in NOISE_KINDS:
             raise ValueError(f"unknown exploration noise {kind!r}; choose one of {', '.join(NOISE_KINDS)}")
-        if std < 0 or hold < 1 or not 0 < theta <= 1:
-            raise ValueError(f"exploration needs std >= 0, hold >= 1 and theta in (0, 1], got {std}, {hold}, {theta}")
+        if std < 0 or hold < 1 or not 0 < theta <= 1 or final < 0 or steps < 1:
+            raise ValueError(f"exploration needs std >= 0, hold >= 1, theta in (0, 1], final >= 0 and steps >= 1, "
+                             f"got {std}, {hold}, {theta}, {final}, {steps}")
         self.kind, self.std, self.hold, self.theta, self.spread = kind, float(std), int(hold), float(theta), bool(spread)
+        self.final, self.steps = float(final), int(steps)
         self.rngs = [np.random.default_rng([int(seed), _STREAM]) for seed in seeds]
         self.value = np.zeros((len(self.rngs), action_dim))
         self.age = np.zeros(len(self.rngs), dtype=np.int64)
         self.episode_std = np.full(len(self.rngs), self.std)
 
-    def reset(self, members: Sequence[int]) -> None:
-        """Start the noise of these members afresh (a new episode; with `spread`, at a new std)."""
+    def std_at(self, step: int) -> float:
+        """The std an episode starting at `step` explores with (before `spread` draws below it)."""
+        return self.std * (1.0 + (self.final - 1.0) * min(step / self.steps, 1.0))
+
+    def reset(self, members: Sequence[int], step: int = 0) -> None:
+        """Start the noise of these members afresh (a new episode at `step`; with `spread`, at a new std)."""
         for k in members:
             self.age[k] = 0
+            self.episode_std[k] = self.std_at(step)
             if self.spread:
-                self.episode_std[k] = self.std * self.rngs[k].uniform()
+                self.episode_std[k] *= self.rngs[k].uniform()
             self.value[k] = 0.0 if self.kind == "ou" else self._draw(k)
 
     def sample(self) -> np.ndarray:

@@ -190,7 +190,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     noise = ExplorationNoise(
         shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
         hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
-        spread=shared.optim.exploration_spread,
+        spread=shared.optim.exploration_spread, final=shared.optim.exploration_final, steps=shared.collector.steps,
     )  # fmt: skip
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
@@ -281,7 +281,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             log_episode(loggers[k], row, sum(recent[k]) / len(recent[k]))
             counters["episodes"][k] += 1
             running_return[k], running_length[k] = 0.0, 0
-            noise.reset([k])
+            noise.reset([k], counters["steps"])
         td = td_next
         bar.update(1)
         if after["done"].any():
