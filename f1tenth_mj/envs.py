@@ -376,8 +376,8 @@ def make_environment(
 
     Every other keyword left None takes the preset's value: num_beams (replaces the preset's SimConfig beams),
     params, config, lookahead, speed_rule (planners.modification.SPEED_RULES), start (STARTS or an (x, y, yaw)
-    pose), time_limit, crash_margin (SimConfig.crash_margin). waypoints: the reference path of the "waypoints" follower and obstacle rule (default the
-    racing line resampled every preset.waypoint_spacing).
+    pose), time_limit, crash_margin (SimConfig.crash_margin). waypoints: the reference path of the "waypoints"
+    follower and obstacle rule (default the racing line resampled every preset.waypoint_spacing).
     """
     preset = get_preset(preset) if isinstance(preset, str) else preset
     params = params or preset.vehicle

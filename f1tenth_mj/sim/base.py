@@ -83,6 +83,10 @@ class SimConfig:
         return np.linspace(-self.fov / 2, self.fov / 2, self.num_beams)
 
 
+FOOTPRINT_CELL = 0.25
+"""Cell size (m) of the grid listing the boxes near a footprint crash test's box: about the car's half length."""
+
+
 def crash_box(params, config: SimConfig) -> tuple[float, float]:
     """Half extents (along, across) of the box the "footprint" crash test takes for the car: its body, grown by
     config.crash_margin on every side."""

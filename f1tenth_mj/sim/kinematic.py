@@ -22,7 +22,9 @@ import numpy as np
 
 from f1tenth_mj import scene
 from f1tenth_mj.line import Projection
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds
+from f1tenth_mj.sim.base import (
+    FOOTPRINT_CELL, SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds,
+)
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import arc_step, lap_completed
 from f1tenth_mj.sim.rays import RayCaster
@@ -30,8 +32,6 @@ from f1tenth_mj.vehicle import VehicleParams
 
 # Below this speed (m/s) the slip angle reads 0, as MujocoSim's: the direction of a car at rest is meaningless.
 _MIN_SLIP_SPEED = 1e-3
-# Cell size (m) of the footprint's grid of nearby walls: about the car's half length.
-_FOOTPRINT_CELL = 0.25
 
 
 class _Scalars:
@@ -118,7 +118,7 @@ class BatchedKinematic:
         self.rays = RayCaster(self.model, self.config)
         self.bounds = world_bounds(track)
         self._half = crash_box(self.params, self.config)
-        self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=_FOOTPRINT_CELL)
+        self._footprint = self.rays.boxes.index(reach=math.hypot(*self._half), cell_size=FOOTPRINT_CELL)
         self.grid = grid_sensor(track, self.config)  # the paper code's point crash test or ray march, if chosen
         self._point = self.config.collision == "point"
         n = self.n_cars

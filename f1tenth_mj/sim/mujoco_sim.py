@@ -14,7 +14,9 @@ from scipy.spatial import cKDTree
 
 from f1tenth_mj import scene as scene_lib
 from f1tenth_mj.sim import car_model
-from f1tenth_mj.sim.base import SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds
+from f1tenth_mj.sim.base import (
+    FOOTPRINT_CELL, SimConfig, SimState, Simulator, crash_box, in_world, outside_error, world_bounds,
+)
 from f1tenth_mj.sim.grid_sensors import grid_sensor
 from f1tenth_mj.sim.laps import LapCounter
 from f1tenth_mj.sim.rays import WALL_GROUP, Boxes, RayCaster
@@ -28,9 +30,6 @@ SETTLE_TIME = 0.3
 
 # Distance (m) beyond the car's reach in one control step within which walls take part in the physics.
 _WALL_REACH_MARGIN = 0.2
-
-# Cell (m) of the grid that lists the boxes a crash margin's grown box can meet.
-_MARGIN_CELL = 0.25
 
 # Most travel (m) at max_speed in one physics step: below the contact margin plus half a 0.05 m wall, so that
 # the chassis box is always caught inside a wall's near half (a faster car takes more, shorter steps).
@@ -370,7 +369,7 @@ class MujocoSim(Simulator):
             # Contacts cannot see a margin: the grown box is tested against the walls and squares as the
             # kinematic simulator tests its footprint.
             half, boxes = crash_box(self.params, self.config), self.rays.boxes
-            index = boxes.index(reach=math.hypot(*half), cell_size=_MARGIN_CELL)
+            index = boxes.index(reach=math.hypot(*half), cell_size=FOOTPRINT_CELL)
             touching = self.car.crash_test
             self.car.crash_test = lambda: touching() or bool(boxes.overlaps(index, self.car.pose[None], half)[0])
         self._state: SimState | None = None
