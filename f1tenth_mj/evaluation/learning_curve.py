@@ -28,7 +28,6 @@ import concurrent.futures  # noqa: E402
 from f1tenth_mj.evaluation import benchmark  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
-from f1tenth_mj.plots import legend_below  # noqa: E402
 from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
 from f1tenth_mj.processes import worker_pool  # noqa: E402
 
@@ -147,7 +146,10 @@ def plot_curves(rows: Sequence[dict[str, str]], path: Path, title: str = "Benchm
         by_line[(variant_of(r["run"]), r["task"])][int(r["step"])].append((100 * float(r["completion_rate"]), laptime))
     several = len({variant for variant, _ in by_line}) > 1
     fig, (ax_c, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
-    for (variant, task), points in sorted(by_line.items()):
+    # Past ten lines the default colours repeat: twenty colours, then line styles, keep every line its own.
+    colours = plt.get_cmap("tab10" if len(by_line) <= 10 else "tab20").colors
+    for i, ((variant, task), points) in enumerate(sorted(by_line.items())):
+        style = {"color": colours[i % len(colours)], "linestyle": ("-", "--", ":")[i // len(colours) % 3]}
         steps = sorted(points)
         values = [np.array(points[s]) for s in steps]
         for ax, column in ((ax_c, 0), (ax_t, 1)):
@@ -155,13 +157,17 @@ def plot_curves(rows: Sequence[dict[str, str]], path: Path, title: str = "Benchm
             low = [np.nanmin(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
             high = [np.nanmax(v[:, column]) if np.isfinite(v[:, column]).any() else np.nan for v in values]
             label = f"{variant}: {row_name(task)}" if several else row_name(task)
-            (line,) = ax.plot(steps, mean, marker="o", label=label)
-            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+            ax.plot(steps, mean, marker="o", label=label, **style)
+            ax.fill_between(steps, low, high, color=style["color"], alpha=0.2)
     ax_c.set(xlabel="training steps", ylabel="laps completed (%)", ylim=(0, 100), title=title)
     ax_t.set(xlabel="training steps", ylabel="mean lap time of completed laps (s)", title="lap time")
     for ax in (ax_c, ax_t):
         ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
-    legend_below(ax_c, columns=2)
     fig.tight_layout()
+    # One legend under both plots, laid out after them, so that many lines lengthen the figure instead of
+    # squashing the plots.
+    handles, labels = ax_c.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=3 if len(labels) > 4 else 2,
+               fontsize=8, frameon=False)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
