@@ -21,7 +21,7 @@ from f1tenth_mj.rl.factories import (
 )
 from f1tenth_mj.planners.modification import policy_vector
 from f1tenth_mj.envs import reseed
-from f1tenth_mj.rl.replay import PopulationReplay
+from f1tenth_mj.rl.replay import PRIORITY_EPS, PopulationReplay
 from f1tenth_mj.rl.train import check_population, td3_update, train_population
 
 OBS, ACT = 14, 1
@@ -74,7 +74,7 @@ def test_population_update_is_the_single_agent_update():
     one_actor, one_critic = make_optimizers(optim, single)
     for i in range(4):
         batch = _batch(3, seed=i)
-        critic_losses, _ = td3_update(batch, population, pop_critic, pop_actor, pop_updater, update_actor=i % 2 == 1)
+        critic_losses, _, _ = td3_update(batch, population, pop_critic, pop_actor, pop_updater, update_actor=i % 2 == 1)
         critic_loss = single.value_loss(batch[1])[0]
         one_critic.zero_grad()
         critic_loss.backward()
@@ -208,13 +208,71 @@ def test_replay_keeps_members_apart_and_round_trips():
         PopulationReplay(2, 5, 0).sample(3)
 
 
-def _configs(steps: int, seeds=(3, 4)) -> list[TrainConfig]:
+def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():
+    buffer = PopulationReplay(members=2, capacity=4, seed=0, priority_alpha=1.0)
+    for i in range(4):
+        buffer.extend(TensorDict({"x": torch.tensor([[float(i)], [10.0 + i]])}, batch_size=[2]), keep=torch.tensor([True, True]))
+    # Member 0: transition 2's |TD error| nine times the others'; member 1's all equal.
+    errors = torch.tensor([[1.0, 1.0, 9.0, 1.0], [1.0, 1.0, 1.0, 1.0]]) - PRIORITY_EPS
+    buffer.update_priorities(torch.arange(4).expand(2, 4), errors)
+    batch = buffer.sample(6000, beta=1.0)
+    x, weight = batch["x"][..., 0], batch["priority_weight"]
+    assert abs((x[0] == 2.0).float().mean() - 0.75) < 0.03
+    assert all(abs((x[1] == 10.0 + i).float().mean() - 0.25) < 0.03 for i in range(4))
+    # (size P(i))**-beta over the largest: the drawn-often transition counts 1/9 of the others.
+    torch.testing.assert_close(weight[0][x[0] == 2.0], torch.full_like(weight[0][x[0] == 2.0], 1 / 9))
+    torch.testing.assert_close(weight[0][x[0] != 2.0], torch.ones_like(weight[0][x[0] != 2.0]))
+    torch.testing.assert_close(weight[1], torch.ones_like(weight[1]))
+    assert (batch["x"][0, :, 0] == batch["index"][0].float()).all()
+    # A new transition enters at its member's largest priority so far, where it is written.
+    buffer.extend(TensorDict({"x": torch.tensor([[4.0], [14.0]])}, batch_size=[2]), keep=torch.tensor([True, False]))
+    assert buffer.priorities[0].tolist() == pytest.approx([9.0, 1.0, 9.0, 1.0])
+    copy = PopulationReplay(members=2, capacity=4, seed=0, priority_alpha=1.0)
+    for k in range(2):
+        copy.load_member_state(k, buffer.member_state(k))
+    copy.set_generator_state(buffer.generator_state())
+    a, b = copy.sample(50, beta=0.5), buffer.sample(50, beta=0.5)
+    for key in ("x", "index", "priority_weight"):
+        torch.testing.assert_close(a[key], b[key])
+    with pytest.raises(ValueError, match="priority_alpha must be in"):
+        PopulationReplay(1, 4, 0, priority_alpha=1.5)
+
+
+def test_priority_weights_scale_each_sample_s_critic_loss():
+    """TD3Loss reads the replay's "priority_weight" key: a prioritized batch's losses are the weighted ones."""
+    loss, _ = make_population_loss(OptimConfig(), NET, [0, 1], OBS, ACT)
+    batch, weights = _batch(2), torch.rand(2, 16)
+    torch.manual_seed(0)
+    plain = loss.value_loss(batch)[0]
+    batch["priority_weight"] = weights
+    torch.manual_seed(0)
+    torch.testing.assert_close(loss.value_loss(batch)[0], plain * weights)
+
+
+def test_prioritized_population_resumes_exactly(tmp_path):
+    whole, cut = [tmp_path / "whole" / str(k) for k in range(2)], [tmp_path / "cut" / str(k) for k in range(2)]
+    # beta held at 1: an annealed one follows each call's --steps, as a longer resumed run does.
+    train_population(_configs(80, priority_alpha=0.6, priority_beta=1.0), whole)
+    train_population(_configs(40, priority_alpha=0.6, priority_beta=1.0), cut)
+    train_population(_configs(80, priority_alpha=0.6, priority_beta=1.0), cut, resume=True)
+    for a, b in zip(whole, cut):
+        assert (a / "updates.csv").read_text() == (b / "updates.csv").read_text()
+        state_a = torch.load(checkpoint.checkpoint_path(a, 80), weights_only=True)
+        state_b = torch.load(checkpoint.checkpoint_path(b, 80), weights_only=True)
+        for key, value in state_a["loss"].items():
+            torch.testing.assert_close(state_b["loss"][key], value, rtol=0, atol=0)
+        priorities = torch.load(checkpoint.replay_path(a, 80), weights_only=True)["priorities"]
+        assert priorities.std() > 0  # the critics' TD errors reached the buffer
+        torch.testing.assert_close(torch.load(checkpoint.replay_path(b, 80), weights_only=True)["priorities"], priorities)
+
+
+def _configs(steps: int, seeds=(3, 4), **optim) -> list[TrainConfig]:
     return [
         TrainConfig(
             env=EnvConfig(task=task, simulator="kinematic", seed=seed),
             collector=CollectorConfig(steps=steps, warmup_steps=30, warmup_policy="actor"),
             network=NET,
-            optim=OptimConfig(batch_size=16, exploration_kind="ou", exploration_noise=0.3, updates_per_step=2),
+            optim=OptimConfig(batch_size=16, exploration_kind="ou", exploration_noise=0.3, updates_per_step=2, **optim),
             logging=LoggingConfig(checkpoint_every=40, log_every=20, progress_bar=False),
         )
         for task, seed in zip(("cth_mincurve", "no_racing"), seeds)

@@ -144,6 +144,10 @@ class OptimConfig:
     """Critic updates per environment step (the actor and targets every policy_delay of them)."""
     n_step: int = 1
     """Rewards summed before the critics' target bootstraps: 1 is TD3's one-step target, n the n-step return."""
+    priority_alpha: float = 0.0
+    """Prioritized replay's exponent: transitions drawn in proportion to |TD error|**alpha (0: uniformly, TD3's)."""
+    priority_beta: float = 0.4
+    """Prioritized replay's importance-sampling exponent at the first step, raised linearly to 1 by collector.steps."""
 
 
 @dataclasses.dataclass
@@ -205,6 +209,9 @@ class TrainConfig:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:
             raise ValueError(f"optim.exploration_final must be >= 0, got {self.optim.exploration_final}")
+        for name in ("priority_alpha", "priority_beta"):
+            if not 0 <= getattr(self.optim, name) <= 1:
+                raise ValueError(f"optim.{name} must be in [0, 1], got {getattr(self.optim, name)}")
         if self.optim.exploration_noise < 0:
             raise ValueError(f"optim.exploration_noise must be >= 0, got {self.optim.exploration_noise}")
         if not 0 < self.optim.exploration_theta <= 1:

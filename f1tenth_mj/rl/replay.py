@@ -1,4 +1,4 @@
-"""The replay buffers of a population: one uniform buffer per member, kept in one stacked storage.
+"""The replay buffers of a population: one buffer per member, kept in one stacked storage.
 
 Member k's transitions are `storage[k, :size[k]]`, written in a ring at its own cursor, so a member that drops
 a transition (a physics failure never reaches the buffer) stays exact while the others go on. Each member
@@ -9,6 +9,13 @@ A sample can carry n-step returns (Ape-X, D4PG): each drawn transition is follow
 next n - 1 stored steps of the same episode, its reward becomes their discounted sum, its next observation
 and end flags the last one's, and "steps_to_next_obs" tells TorchRL's TD(0) target to bootstrap with gamma**k.
 The buffer itself keeps one-step transitions, so its content and checkpoints do not depend on n.
+
+Sampling is uniform (TD3's) unless `priority_alpha` > 0: then proportional prioritized replay (Schaul et al.
+2016), each transition drawn in proportion to its priority |TD error|**alpha (a new one at the member's
+largest priority so far), with importance-sampling weights (size P(i))**-beta, over the batch's largest, in
+"priority_weight", which TorchRL's TD3Loss multiplies into its losses, and the drawn indices in "index" for
+`update_priorities`. Rare transitions the critics get wrong, such as the steps before a crash, are seen
+more often.
 """
 
 from __future__ import annotations
@@ -19,17 +26,32 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 
-class PopulationReplay:
-    """Uniform replay of `members` agents with `capacity` transitions each."""
+PRIORITY_EPS = 1e-3
+"""Added to |TD error| before the exponent, so that no transition's priority falls to zero."""
 
-    def __init__(self, members: int, capacity: int, seed: int):
+
+class PopulationReplay:
+    """Replay of `members` agents with `capacity` transitions each: uniform, or prioritized by |TD error|**priority_alpha."""
+
+    def __init__(self, members: int, capacity: int, seed: int, priority_alpha: float = 0.0):
         if members < 1 or capacity < 1:
             raise ValueError(f"members and capacity must be >= 1, got {members} and {capacity}")
+        if not 0 <= priority_alpha <= 1:
+            raise ValueError(f"priority_alpha must be in [0, 1], got {priority_alpha}")
         self.members = members
         self.capacity = capacity
+        self.priority_alpha = priority_alpha
         self.generator = torch.Generator().manual_seed(seed)
         self.writes = torch.zeros(members, dtype=torch.long)
         self._storage: TensorDictBase | None = None
+        if self.prioritized:
+            self.priorities = torch.zeros(members, capacity, dtype=torch.float64)
+            self.max_priority = torch.ones(members, dtype=torch.float64)
+
+    @property
+    def prioritized(self) -> bool:
+        """Whether transitions are drawn by priority (priority_alpha > 0) rather than uniformly."""
+        return self.priority_alpha > 0
 
     @property
     def sizes(self) -> torch.Tensor:
@@ -42,24 +64,49 @@ class PopulationReplay:
             self._storage = transition.unsqueeze(1).expand(self.members, self.capacity).clone().zero_()
         members = torch.nonzero(keep, as_tuple=True)[0]
         if len(members):
-            self._storage[members, self.writes[members] % self.capacity] = transition[members]
+            slots = self.writes[members] % self.capacity
+            self._storage[members, slots] = transition[members]
+            if self.prioritized:
+                self.priorities[members, slots] = self.max_priority[members]
             self.writes[members] += 1
 
-    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 1.0) -> TensorDictBase:
-        """batch_size transitions of every member, drawn uniformly with replacement: batch (members, batch_size);
-        with n_step > 1, each as the n-step transition that starts with it (gamma discounts its rewards)."""
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 1.0, beta: float = 1.0) -> TensorDictBase:
+        """batch_size transitions of every member, drawn with replacement: batch (members, batch_size); with
+        n_step > 1, each as the n-step transition that starts with it (gamma discounts its rewards). Prioritized,
+        the batch also holds "index" and "priority_weight" (importance-sampling exponent beta)."""
         sizes = self.sizes
         if self._storage is None or int(sizes.min()) == 0:
             raise ValueError(f"every member needs a stored transition before sampling, sizes {sizes.tolist()}")
         if n_step < 1:
             raise ValueError(f"n_step must be >= 1, got {n_step}")
+        if not 0 <= beta <= 1:
+            raise ValueError(f"beta must be in [0, 1], got {beta}")
         draws = torch.rand(self.members, batch_size, generator=self.generator)
-        index = (draws * sizes[:, None]).long()
         rows = torch.arange(self.members)[:, None]
-        batch = self._storage[rows, index]
+        if not self.prioritized:
+            index = (draws * sizes[:, None]).long()
+            batch = self._storage[rows, index]
+        else:
+            # Inverse CDF: the first slot whose cumulative priority passes the draw (empty slots hold 0).
+            cumulative = self.priorities.cumsum(1)
+            total = cumulative[:, -1:]
+            index = torch.searchsorted(cumulative, draws.double() * total, right=True).clamp(max=sizes[:, None] - 1)
+            batch = self._storage[rows, index]
+            chance = self.priorities[rows, index] / total
+            weight = (sizes[:, None] * chance) ** -beta
+            batch["priority_weight"] = (weight / weight.max(1, keepdim=True).values).float()
+            batch["index"] = index
         if n_step > 1:
             self._extend_returns(batch, rows, index, n_step, gamma)
         return batch
+
+    def update_priorities(self, index: torch.Tensor, td_error: torch.Tensor) -> None:
+        """Set the priorities of the transitions drawn at index (members, batch) from their |TD error|."""
+        if not self.prioritized:
+            raise ValueError("update_priorities needs a prioritized buffer (priority_alpha > 0)")
+        priority = (td_error.detach().abs().double() + PRIORITY_EPS) ** self.priority_alpha
+        self.priorities[torch.arange(self.members)[:, None], index] = priority
+        self.max_priority = torch.maximum(self.max_priority, priority.max(1).values)
 
     def _extend_returns(self, batch: TensorDictBase, rows, index, n_step: int, gamma: float) -> None:
         """Turn the one-step batch drawn at `index` into n-step transitions, in place."""
@@ -82,12 +129,15 @@ class PopulationReplay:
         batch["steps_to_next_obs"] = steps
 
     def member_state(self, member: int) -> dict[str, Any]:
-        """Member's transitions (oldest first) and write count, as plain tensors."""
+        """Member's transitions (oldest first) and write count, as plain tensors; prioritized, their priorities too."""
         size, writes = int(self.sizes[member]), int(self.writes[member])
         if self._storage is None or size == 0:
             return {"transitions": None, "writes": writes}
         order = (torch.arange(size) + writes) % self.capacity if writes > self.capacity else torch.arange(size)
-        return {"transitions": self._storage[member, order].to_dict(), "writes": writes}
+        state = {"transitions": self._storage[member, order].to_dict(), "writes": writes}
+        if self.prioritized:
+            state.update(priorities=self.priorities[member, order].clone(), max_priority=float(self.max_priority[member]))
+        return state
 
     def load_member_state(self, member: int, state: dict[str, Any]) -> None:
         """Refill member's buffer from member_state (its ring continues where it was)."""
@@ -103,6 +153,10 @@ class PopulationReplay:
         positions = (torch.arange(size) + writes - size) % self.capacity
         self._storage[member, positions] = transitions
         self.writes[member] = writes
+        if self.prioritized:
+            # A buffer saved without priorities (a uniform run continued prioritized) starts them all equal.
+            self.priorities[member, positions] = state.get("priorities", torch.ones(size, dtype=torch.float64))
+            self.max_priority[member] = state.get("max_priority", 1.0)
 
     def generator_state(self) -> torch.Tensor:
         """The sampling generator's state (to checkpoint)."""

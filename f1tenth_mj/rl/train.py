@@ -8,7 +8,8 @@ once per agent. One agent is a population of one (`train`).
 Each step, every member takes one action (uniform or actor-plus-noise during the warm-up, actor plus noise
 after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
 `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
-and target networks every `optim.policy_delay` of them), whose targets are `optim.n_step`-step returns. Each
+and target networks every `optim.policy_delay` of them), whose targets are `optim.n_step`-step returns,
+drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them. Each
 member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
@@ -100,23 +101,27 @@ def _refuse_non_finite(losses: torch.Tensor, which: str) -> None:
 def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool):
     """One TD3 step of every member: critics always; actors and targets on delayed steps.
 
-    The loss is TD3Loss's per-sample loss averaged over each member's batch and summed over members, so each
-    member's gradient is exactly its own mean loss's. Returns the members' critic and actor losses (members,).
+    The loss is TD3Loss's per-sample loss (times the batch's "priority_weight", where it has them) averaged over
+    each member's batch and summed over members, so each member's gradient is exactly its own mean loss's.
+    Returns the members' critic and actor losses (members,) and each sample's |TD error| (members, batch), the
+    larger of the twin critics'.
     """
-    critic_loss = loss.value_loss(batch)[0].mean(-1)
+    critic_loss, metadata = loss.value_loss(batch)
+    critic_loss = critic_loss.mean(-1)
+    td_error = metadata["td_error"].detach().max(0).values.sqrt()
     _refuse_non_finite(critic_loss, "critic")
     critic_optim.zero_grad()
     critic_loss.sum().backward()
     critic_optim.step()
     if not update_actor:
-        return critic_loss.detach(), None
+        return critic_loss.detach(), None, td_error
     actor_loss = loss.actor_loss(batch)[0].mean(-1)
     _refuse_non_finite(actor_loss, "actor")
     actor_optim.zero_grad()
     actor_loss.sum().backward()
     actor_optim.step()
     target_updater.step()
-    return critic_loss.detach(), actor_loss.detach()
+    return critic_loss.detach(), actor_loss.detach(), td_error
 
 
 def _resume_step(run_dirs: Sequence[Path], resume: bool) -> int | None:
@@ -186,7 +191,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
     actor_optim, critic_optim = make_optimizers(shared.optim, loss)
     capacity = min(shared.replay_buffer.buffer_size, shared.collector.steps)
-    buffer = PopulationReplay(members, capacity, seed=seeds[0])
+    buffer = PopulationReplay(members, capacity, seed=seeds[0], priority_alpha=shared.optim.priority_alpha)
     noise = ExplorationNoise(
         shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
         hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
@@ -287,17 +292,20 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         if after["done"].any():
             bar.set_postfix(completion=f"{np.mean([sum(r) / max(len(r), 1) for r in recent]):.2f}", refresh=False)
         if counters["steps"] >= warmup and int(buffer.sizes.min()) >= shared.optim.batch_size:
+            beta = shared.optim.priority_beta + (1 - shared.optim.priority_beta) * counters["steps"] / total
             for _ in range(shared.optim.updates_per_step):
                 counters["updates"] += 1
+                batch = buffer.sample(shared.optim.batch_size, shared.optim.n_step, shared.optim.gamma, beta)
                 try:
-                    critic_loss, actor_loss = td3_update(
-                        buffer.sample(shared.optim.batch_size, shared.optim.n_step, shared.optim.gamma),
-                        loss, critic_optim, actor_optim, target_updater,
+                    critic_loss, actor_loss, td_error = td3_update(
+                        batch, loss, critic_optim, actor_optim, target_updater,
                         update_actor=counters["updates"] % shared.optim.policy_delay == 0,
                     )  # fmt: skip
                 except NonFiniteLoss as error:
                     raise NonFiniteLoss(f"{error} ({', '.join(str(d) for d in run_dirs)}) at step {counters['steps']}; "
                                         "training stops, its last checkpoint is intact") from None
+                if buffer.prioritized:
+                    buffer.update_priorities(batch["index"], td_error)
                 critic_losses.append(critic_loss)
                 if actor_loss is not None:
                     actor_losses.append(actor_loss)
