@@ -351,7 +351,7 @@ def make_planner(
         follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
                                max_steering=params.max_steering)
     return ModificationPlanner(follower, params, config, speed_rule=speed_rule or preset.speed_rule,
-                               v_max_planner=preset.v_max_planner, f_s=preset.f_s)
+                               v_max_planner=preset.v_max_planner, f_s=preset.f_s, range_proximity=preset.range_proximity)
 
 
 def make_environment(

@@ -65,6 +65,9 @@ class Preset:
     """Free lateral gap (m) the "passable" rule keeps beside the squares."""
     range_noise: float = 0.0
     """Standard deviation (m) of Gaussian noise on the range readings the agent observes."""
+    range_proximity: float = 0.0
+    """How the network reads ranges r: 0, as r / max_range (the paper's); c > 0 (m), as c / (r + c), which spreads
+    the near ranges a close pass depends on (c reads 0.5) and keeps the far ones apart less."""
     start: str = "line"
     """Where episodes start (envs.STARTS)."""
     lap_rule: str = "progress"
@@ -77,6 +80,11 @@ class Preset:
     """Episode time limit (s); None: three planned lap times plus 5 s."""
 
     def __post_init__(self):
+        if self.range_proximity < 0:
+            raise ValueError(f"range_proximity must be >= 0 m, got {self.range_proximity}")
+        if self.range_proximity and self.range_noise:
+            raise ValueError(f"range_noise {self.range_noise} is added to ranges read as r / max_range: it needs "
+                             f"range_proximity 0, not {self.range_proximity}")
         for field, allowed in (("follower", FOLLOWERS), ("obstacle_rule", OBSTACLE_RULES), ("lap_rule", LAP_RULES)):
             if getattr(self, field) not in allowed:
                 raise ValueError(f"unknown {field} {getattr(self, field)!r}; choose one of {', '.join(allowed)}")

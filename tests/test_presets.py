@@ -187,3 +187,21 @@ def test_a_rung_between_presets_changes_only_what_it_names_and_trains_and_evalua
     config = TrainConfig.from_dict(TrainConfig(env=EnvConfig(preset="paper_code", preset_changes=changes)).to_dict())
     env = tasks.load("cth_mincurve", **{**config.env.task_options(), "track": TRACK, "simulator": "kinematic"})
     assert env.task.preset == rung and env.physics.sim.config.num_obstacles == (3, 4)
+
+
+def test_range_proximity_reads_near_ranges_spread_and_is_refused_with_range_noise():
+    ranges = np.array([0.25, 0.3, 0.35, 2.0, 4.0])
+    planner = ModificationPlanner(lambda state: (1.0, 0.0), VehicleParams(), SimConfig(num_beams=5), range_proximity=0.25)
+    read = planner.observe(dataclasses.replace(_state(), ranges=ranges), (1.0, 0.0))["ranges"]
+    np.testing.assert_allclose(read, 0.25 / (ranges + 0.25), rtol=1e-6)
+    assert read[0] == pytest.approx(0.5)
+    # 5 cm at a close pass reads three times as far apart as in r / max_range (0.0125).
+    assert read[1] - read[2] > 3 * 0.05 / 4.0
+    env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", seed=0,
+                     preset=get_preset("testbed", {"range_proximity": 0.25}))
+    observed = env.reset().observation["ranges"]
+    np.testing.assert_allclose(observed, 0.25 / (env.physics.state.ranges + 0.25), rtol=1e-6)
+    with pytest.raises(ValueError, match="range_noise 0.04 .* needs range_proximity 0"):
+        get_preset("paper_code", {"range_proximity": 0.25})
+    with pytest.raises(ValueError, match="range_proximity must be >= 0 m, got -1"):
+        Preset("x", range_proximity=-1)

@@ -38,10 +38,12 @@ class ModificationPlanner:
     """
 
     def __init__(self, path_follower, params: VehicleParams, config: SimConfig, speed_rule: str = "raceline",
-                 v_max_planner: float = 6.0, f_s: float = 0.9, turn_grip: float = 0.5):
+                 v_max_planner: float = 6.0, f_s: float = 0.9, turn_grip: float = 0.5, range_proximity: float = 0.0):
         if speed_rule not in SPEED_RULES:
             raise ValueError(f"unknown speed_rule {speed_rule!r}; choose one of {', '.join(SPEED_RULES)}")
         require_positive(v_max_planner=v_max_planner, f_s=f_s, turn_grip=turn_grip)
+        if range_proximity < 0:
+            raise ValueError(f"range_proximity must be >= 0 m, got {range_proximity}")
         self.path_follower = path_follower
         self.params = params
         self.config = config
@@ -49,21 +51,25 @@ class ModificationPlanner:
         self.v_max_planner = v_max_planner
         self.f_s = f_s
         self.turn_grip = turn_grip
+        self.range_proximity = range_proximity
 
     def follow(self, state: SimState) -> tuple[float, float]:
         """The path follower's (speed, steering) references for this state."""
         return self.path_follower(state)
 
     def observe(self, state: SimState, follower_refs: tuple[float, float]) -> OrderedDict:
-        """The network's inputs, scaled as the paper's code scales them: speeds by v_max, angles by delta_max, ranges by the range."""
+        """The network's inputs, scaled as the paper's code scales them: speeds by v_max, angles by delta_max, ranges
+        by the range (or, with range_proximity c, as c / (r + c))."""
         v_max, delta_max = self.params.max_speed, self.params.max_steering
         pp_speed, pp_steering = follower_refs
+        ranges = np.asarray(state.ranges)
+        c = self.range_proximity
         values = OrderedDict(
             speed=[state.speed / v_max],
             steering=[state.steering / delta_max],
             pp_speed=[pp_speed / v_max],
             pp_steering=[pp_steering / delta_max],
-            ranges=np.asarray(state.ranges) / self.config.max_range,
+            ranges=c / (np.maximum(ranges, 0.0) + c) if c else ranges / self.config.max_range,
         )
         # A diverged state must still give finite inputs; the episode is flagged and dropped by the task.
         return OrderedDict((k, np.nan_to_num(np.asarray(v, np.float32), nan=0.0, posinf=1.0, neginf=-1.0)) for k, v in values.items())
