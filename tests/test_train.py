@@ -127,14 +127,20 @@ def test_every_config_field_is_a_flag_with_help():
         apply_flags(TrainConfig(), parser.parse_args(["--batch-size", "0"]))
 
 
-def test_a_crash_margin_is_trained_with_and_raced_without():
+def test_a_crash_margin_and_training_changes_are_trained_with_and_raced_without():
     import tasks
     from f1tenth_mj.rl.config import EnvConfig
 
-    config = EnvConfig(simulator="kinematic", crash_margin=0.1, start="random")
+    config = EnvConfig(simulator="kinematic", crash_margin=0.1, start="random", preset_changes={"sim.num_beams": 12},
+                       training_changes={"sim.num_obstacles": [5, 5]})
     trained = tasks.load(config.task, **config.task_options())
     raced = tasks.load(config.task, **config.race_options())
     assert trained.physics.sim.config.crash_margin == 0.1 and trained.task.start == "random"
     assert raced.physics.sim.config.crash_margin == 0.0 and raced.task.start == "line"
+    assert trained.physics.sim.config.num_obstacles == (5, 5) and raced.physics.sim.config.num_obstacles == (3, 4)
+    assert trained.physics.sim.config.num_beams == raced.physics.sim.config.num_beams == 12
+    assert config.preset_settings().sim.num_obstacles == (3, 4)  # what evaluation reads as the agent's preset
+    with pytest.raises(ValueError, match="unknown preset setting 'bogus'"):
+        TrainConfig.from_dict({"env": {"training_changes": {"bogus": 1}}})
     with pytest.raises(ValueError, match="env.crash_margin"):
         TrainConfig.from_dict({"env": {"crash_margin": -0.1}})

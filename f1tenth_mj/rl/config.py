@@ -51,15 +51,20 @@ class EnvConfig:
     preset_changes: dict = dataclasses.field(default_factory=dict)
     """Changes to the preset's settings by field, as JSON (e.g. {"obstacle_rule": "passable", "sim.collision":
     "footprint"}): a rung between presets; {} for none."""
+    training_changes: dict = dataclasses.field(default_factory=dict)
+    """Changes to the preset's settings in training only, on top of preset_changes, as JSON (e.g.
+    {"sim.num_obstacles": [6, 8]}): the agent races, as it is evaluated, without them; {} for none."""
 
-    def preset_settings(self) -> Preset:
-        """The preset with its changes."""
-        return get_preset(self.preset, self.preset_changes)
+    def preset_settings(self, training: bool = False) -> Preset:
+        """The preset the agent races in (its changes), or with training, the one it trains in."""
+        return get_preset(self.preset, {**self.preset_changes, **self.training_changes} if training else self.preset_changes)
 
-    def task_options(self) -> dict:
-        """The keyword arguments of tasks.load besides the task name: the preset and what overrides it."""
+    def task_options(self, training: bool = True) -> dict:
+        """The keyword arguments of tasks.load besides the task name: the preset and what overrides it (with
+        training, the training-only changes too)."""
+        changed = self.preset_changes or (training and self.training_changes)
         options = dict(track=self.track, simulator=self.simulator, obstacles=self.obstacles, seed=self.seed,
-                       preset=self.preset_settings() if self.preset_changes else self.preset)
+                       preset=self.preset_settings(training) if changed else self.preset)
         if self.speed_rule != "preset":
             options["speed_rule"] = self.speed_rule
         if self.start != "preset":
@@ -72,8 +77,8 @@ class EnvConfig:
 
     def race_options(self) -> dict:
         """The task options an agent of this config races in: its training task's from the start line, the
-        training-only settings (start, crash margin) left out."""
-        options = self.task_options()
+        training-only settings (start, crash margin, training changes) left out."""
+        options = self.task_options(training=False)
         options.pop("crash_margin", None)
         return {**options, "start": "line"}
 
@@ -195,6 +200,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {value}")
         if not 0 <= self.env.crash_margin < 1:
             raise ValueError(f"env.crash_margin must be in [0, 1) m, got {self.env.crash_margin}")
+        self.env.preset_settings(training=True)  # an unknown preset or setting is named before any work
         if self.env.num_beams < 0:
             raise ValueError(f"env.num_beams must be >= 0 (0: the preset's), got {self.env.num_beams}")
         if self.collector.warmup_steps < 0:
