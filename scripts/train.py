@@ -20,6 +20,7 @@ from f1tenth_mj import cli_errors, files
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
+from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
 from f1tenth_mj.rl.train import train_population
 from f1tenth_mj.sim import SIMULATORS
@@ -56,12 +57,14 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, list[tuple[TrainConfig, P
 
 
 def check_env(config: TrainConfig) -> None:
-    """Fails before any work on a task, simulator or track that does not exist."""
+    """Fails before any work on a task, simulator, track or init_from checkpoint that does not exist."""
     if config.env.task not in suite.ALL_TASKS:
         raise ValueError(f"unknown task {config.env.task!r}; registered tasks: {', '.join(suite.ALL_TASKS)}")
     if config.env.simulator not in SIMULATORS:
         raise ValueError(f"unknown simulator {config.env.simulator!r}; choose one of {', '.join(SIMULATORS)}")
     load_course(config.env.track)
+    if config.network.init_from:
+        checkpoint.init_source(config.network.init_from, config.env.task, config.env.seed)
 
 
 def members(out: Path, base: TrainConfig, tasks: list[str] | None, seeds: list[int] | None):

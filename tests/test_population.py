@@ -1,6 +1,8 @@
 """Training as a population: the stacked update is the single agent's TorchRL update, members start and
 train as their seeds alone, a population resumes exactly, and a member's checkpoint evaluates like a run's."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -346,3 +348,22 @@ def test_a_non_finite_loss_is_refused_before_any_parameter_moves():
         td3_update(batch, loss, critic_optim, actor_optim, updater, update_actor=True)
     for key, value in loss.state_dict().items():
         assert torch.equal(value, before[key]), key
+
+
+def test_a_run_initialised_from_another_starts_with_each_members_networks(tmp_path):
+    source = [tmp_path / "source" / task / f"seed_{seed}" for task, seed in (("cth_mincurve", 3), ("no_racing", 4))]
+    train_population(_configs(40), source)
+    tuned = [tmp_path / "tuned" / str(k) for k in range(2)]
+    configs = [dataclasses.replace(c, collector=dataclasses.replace(c.collector, warmup_steps=100),
+                                   network=dataclasses.replace(c.network, init_from=f"{tmp_path / 'source'}:40"))
+               for c in _configs(20)]
+    train_population(configs, tuned)  # all warm-up: no update moves the networks it started from
+    for a, b in zip(source, tuned):
+        started = torch.load(checkpoint.checkpoint_path(b, 20), weights_only=True)
+        for key, value in torch.load(checkpoint.checkpoint_path(a, 40), weights_only=True)["loss"].items():
+            torch.testing.assert_close(started["loss"][key], value, rtol=0, atol=0)
+        assert started["counters"]["steps"] == 20 and started["config"]["network"]["init_from"].endswith(":40")
+    with pytest.raises(ValueError, match="no checkpoint .*step_0000030.pt"):
+        checkpoint.init_source(f"{tmp_path / 'source'}:30", "cth_mincurve", 3)
+    with pytest.raises(ValueError, match="network.init_from must be RUN_DIR:STEP, got 'runs/a'"):
+        TrainConfig.from_dict({"network": {"init_from": "runs/a"}})

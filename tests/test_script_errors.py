@@ -51,6 +51,7 @@ CASES = [
     ("train", ["--out", "{tmp}/out", "--track", "{garbage}"], "garbage.yaml"),
     ("train", ["--out", "{tmp}/out", "--steps", "0"], "collector.steps must be >= 1, got 0"),
     ("train", ["--out", "{tmp}/out", "--priority-alpha", "1.5"], "optim.priority_alpha must be in [0, 1], got 1.5"),
+    ("train", ["--out", "{tmp}/out", "--init-from", "{tmp}/none:10"], "no checkpoint {tmp}/none/checkpoints/step_0000010.pt"),
     ("train", ["--out", "{tmp}/out", "--task", "no_such_task"], "'no_such_task'"),
     ("train", ["--out", "{tmp}/out", "--simulator", "no_such_sim"], "'no_such_sim'"),
     ("train", ["--resume", "{tmp}/missing"], "cannot resume {tmp}/missing"),

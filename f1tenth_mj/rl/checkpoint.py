@@ -149,6 +149,19 @@ def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path
             )
 
 
+def init_source(init_from: str, task: str, seed: int) -> Path:
+    """The checkpoint named by a network.init_from of RUN_DIR:STEP for a member of this task and seed: the run's,
+    or in a population's folder, the run of the member's own task and seed."""
+    folder, _, step = init_from.rpartition(":")
+    run = Path(folder)
+    if (run / task / f"seed_{seed}" / "config.json").is_file():
+        run = run / task / f"seed_{seed}"
+    path = checkpoint_path(run, int(step))
+    if not path.is_file():
+        raise ValueError(f"init_from {init_from!r}: no checkpoint {path}")
+    return path
+
+
 def load_checkpoint(path: Path, expected_meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Read a checkpoint (weights only), refusing a damaged one or one whose identity differs from `expected_meta`."""
     try:

@@ -111,6 +111,9 @@ class NetworkConfig:
     """Units of each hidden layer."""
     activation: str = "relu"
     """Hidden activation: relu, tanh or leaky_relu."""
+    init_from: str = ""
+    """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) a new run starts from instead of
+    freshly drawn ones (a population folder: each member its own task and seed's run there); "" for none."""
 
 
 @dataclasses.dataclass
@@ -226,6 +229,9 @@ class TrainConfig:
             raise ValueError(f"logging.logger must be one of {LOGGERS}, got {self.logging.logger!r}")
         if self.network.activation not in ACTIVATIONS:
             raise ValueError(f"network.activation must be one of {ACTIVATIONS}, got {self.network.activation!r}")
+        folder, colon, step = self.network.init_from.rpartition(":")
+        if self.network.init_from and not (colon and folder and step.isdigit()):
+            raise ValueError(f"network.init_from must be RUN_DIR:STEP, got {self.network.init_from!r}")
         if not self.network.hidden_sizes or min(self.network.hidden_sizes) < 1:
             raise ValueError(f"network.hidden_sizes must be positive, got {self.network.hidden_sizes}")
 

@@ -5,6 +5,9 @@ lock-step in one process: their networks are stacked (`ensemble`), so one call o
 all of them, and its per-call cost, which dominates at this network size, is paid once per step instead of
 once per agent. One agent is a population of one (`train`).
 
+A run starts from freshly drawn networks, or from another run's (`network.init_from`: fine-tuning, e.g. under
+a harder crash test or in the other simulator), with fresh optimisers and an empty buffer.
+
 Each step, every member takes one action (uniform or actor-plus-noise during the warm-up, actor plus noise
 after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
 `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
@@ -198,6 +201,15 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         spread=shared.optim.exploration_spread, final=shared.optim.exploration_final, steps=shared.collector.steps,
     )  # fmt: skip
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
+    if states is None and shared.network.init_from:
+        # Another run's networks, of this shape, on any task, track or simulator: a fine-tuning's start.
+        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation")
+        starts = [
+            checkpoint.load_checkpoint(checkpoint.init_source(shared.network.init_from, c.env.task, c.env.seed),
+                                       {key: metas[k][key] for key in shape})
+            for k, c in enumerate(configs)
+        ]  # fmt: skip
+        loss.load_state_dict(stack_loss_states([s["loss"] for s in starts]))
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
     if states is None:
         td = env.reset()
