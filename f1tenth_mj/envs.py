@@ -20,7 +20,7 @@ from dm_env import specs
 from f1tenth_mj import rewards
 from f1tenth_mj.plan.raceline import Raceline, centerline_plan, plan_raceline
 from f1tenth_mj.plan.speed import SpeedLimits
-from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
+from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner, finite32
 from f1tenth_mj.planners.pure_pursuit import PurePursuit
 from f1tenth_mj.planners.waypoint_follower import WaypointFollower, Waypoints
 from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
@@ -279,7 +279,7 @@ class RacingTask(base.Task):
             progress=state.progress / self.course.track.length,
         )
         for key in STATUS_KEYS:
-            observation[key] = np.nan_to_num(np.array([status[key]], dtype=np.float32))
+            observation[key] = finite32([status[key]])
         return observation
 
     def get_reward(self, physics: RacingPhysics) -> float:

@@ -1,5 +1,7 @@
 """Obstacle placement: inside the track, clear of the start, passable, apart, repeatable from the seed; capacity."""
 
+import hashlib
+
 import numpy as np
 import pytest
 
@@ -70,6 +72,17 @@ def test_same_seed_same_obstacles_other_seed_others(porto, samples):
     again = sample_obstacles(porto, np.random.default_rng(3), 4, size=SIZE)
     np.testing.assert_array_equal(again, samples[3])
     assert not np.allclose(samples[3], samples[4])
+
+
+# Digests of the layouts of seeds 0-29 (3 or 4 squares), rounded to a micrometre: every committed evaluation
+# raced among these, so a faster draw must give exactly them.
+LAYOUT_DIGESTS = {"porto": "f1a0a096819f8bd1", "narrow": "f29a65dd26ae2389"}
+
+
+def test_layouts_are_those_the_committed_evaluations_raced_among(porto):
+    layouts = [sample_obstacles(porto, np.random.default_rng(seed), 3 + seed % 2) for seed in range(30)]
+    digest = hashlib.sha256(np.round(np.concatenate(layouts), 6).tobytes()).hexdigest()[:16]
+    assert digest == LAYOUT_DIGESTS[porto.name]
 
 
 def test_no_obstacles_and_bad_requests(porto):

@@ -26,6 +26,13 @@ or the path follower's speed capped in turns sharper than its own."""
 GRAVITY = 9.81
 
 
+def finite32(values, **fill) -> np.ndarray:
+    """values as float32 with non-finite entries replaced as np.nan_to_num(**fill) replaces them; the check alone
+    is a tenth of nan_to_num's cost, and it runs for every observation entry of every step."""
+    values = np.asarray(values, np.float32)
+    return values if np.isfinite(values).all() else np.nan_to_num(values, **fill)
+
+
 class ModificationPlanner:
     """delta_ref = clip(delta_pp + action * delta_max); the speed reference by `speed_rule`.
 
@@ -72,7 +79,7 @@ class ModificationPlanner:
             ranges=c / (np.maximum(ranges, 0.0) + c) if c else ranges / self.config.max_range,
         )
         # A diverged state must still give finite inputs; the episode is flagged and dropped by the task.
-        return OrderedDict((k, np.nan_to_num(np.asarray(v, np.float32), nan=0.0, posinf=1.0, neginf=-1.0)) for k, v in values.items())
+        return OrderedDict((k, finite32(v, nan=0.0, posinf=1.0, neginf=-1.0)) for k, v in values.items())
 
     def references(self, follower_refs: tuple[float, float], action, state: SimState | None = None) -> tuple[float, float]:
         """The modified (speed, steering) references for a network action in [-1, 1] (the "lateral_accel" rule

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import numpy as np
 
@@ -152,25 +153,37 @@ class _Layout:
 
     def feasible(self, i: int, placed: np.ndarray) -> list[tuple[float, float]]:
         """Offset intervals where a square at s[i] keeps every rule, given the squares placed (K, 4) by `placed`."""
-        intervals, s = self.alone[i], float(self.s[i])
-        if not intervals or not len(placed):
+        if not self.alone[i] or not len(placed):
+            return self.alone[i]
+        ds = np.abs(_wrapped(placed[:, 0] - float(self.s[i]), self.track.length))
+        return self._feasible_apart(i, ds.tolist(), placed[:, 1].tolist(), self.own_gaps(placed))
+
+    def _feasible_apart(self, i: int, ds: list[float], offsets: list[float], own_gaps) -> list[tuple[float, float]]:
+        """feasible(i) from the placed squares' distances along the line from s[i], their offsets and own_gaps, as
+        Python floats: a layout has a handful of squares, and numpy's overhead on arrays that small is most of
+        the cost of a draw."""
+        intervals = self.alone[i]
+        near = [j for j, d in enumerate(ds) if d < self.reach]
+        if not intervals or not near:
             return intervals
-        length = self.track.length
-        ds = np.abs(_wrapped(placed[:, 0] - s, length))
-        near = ds < self.reach
-        if not near.any():
-            return intervals
-        intervals = _intersect(intervals, self.gap_keeping(placed[near, 1], *self.widths[i]))
+        intervals = _intersect(intervals, self.gap_keeping([offsets[j] for j in near], *self.widths[i]))
         # The squares near s must keep their own gaps too.
-        for s_j, _, w_left, w_right in placed[near]:
-            around = np.abs(_wrapped(placed[:, 0] - s_j, length)) < self.reach
-            intervals = _intersect(intervals, self.gap_keeping(placed[around, 1], w_left, w_right))
+        for j in near:
+            intervals = _intersect(intervals, own_gaps[j])
         # Squares whose circumscribed circles would meet.
-        apart = 2 * np.sqrt(2) * self.half
-        for o_j, d in zip(placed[ds < apart, 1], ds[ds < apart]):
-            reach = np.sqrt(apart**2 - d**2)
-            intervals = _intersect(intervals, [(-np.inf, o_j - reach), (o_j + reach, np.inf)])
+        apart = 2 * math.sqrt(2) * self.half
+        for o_j, d in zip(offsets, ds):
+            if d < apart:
+                reach = math.sqrt(apart**2 - d**2)
+                intervals = _intersect(intervals, [(-np.inf, o_j - reach), (o_j + reach, np.inf)])
         return intervals
+
+    def own_gaps(self, placed: np.ndarray) -> list[list[tuple[float, float]]]:
+        """For each square placed (K, 4), the offsets at its s at which one more square leaves the squares near it
+        their gap (the same for every s the new square is tried at)."""
+        length = self.track.length
+        return [self.gap_keeping(placed[np.abs(_wrapped(placed[:, 0] - s_j, length)) < self.reach, 1], w_left, w_right)
+                for s_j, _, w_left, w_right in placed]
 
     def placed(self, squares) -> np.ndarray:
         """Squares (s, offset) as rows (K, 4) of s, offset and the widths there, as `feasible` takes them."""
@@ -187,9 +200,12 @@ class _Layout:
             if squares:
                 # A new square changes the offsets feasible within two reaches of it (its neighbours' gaps).
                 placed = self.placed(squares)
+                own_gaps, offsets = self.own_gaps(placed), placed[:, 1].tolist()
                 near = np.abs(_wrapped(self.s - squares[-1][0], self.track.length)) < 2 * self.reach
-                for i in np.flatnonzero(near & (room > 0)):
-                    options[i] = self.feasible(i, placed)
+                changed = np.flatnonzero(near & (room > 0))
+                apart = np.abs(_wrapped(placed[:, 0][None, :] - self.s[changed][:, None], self.track.length)).tolist()
+                for i, ds in zip(changed, apart):
+                    options[i] = self._feasible_apart(i, ds, offsets, own_gaps)
                     room[i] = sum(hi - lo for lo, hi in options[i])
             if not room.sum() > 0:
                 return squares
