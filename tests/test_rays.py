@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from f1tenth_mj import scene
-from f1tenth_mj.sim.base import SimConfig
+from f1tenth_mj.sim.base import FOOTPRINT_CELL, SimConfig
+from f1tenth_mj.sim.obstacles import sample_obstacles
 from f1tenth_mj.sim.rays import RAY_HEIGHT, Boxes, RayCaster
 from f1tenth_mj.track import load_track
 from conftest import REAL_MAPS
@@ -173,7 +174,9 @@ def _overlap(box_pose, half, car_pose, car_half=(0.29, 0.155)):
     _box(spec.worldbody, [box_pose[0], box_pose[1], 0.2], [*half, 0.2], yaw=box_pose[2])
     boxes = Boxes(spec.compile())
     index = boxes.index(reach=float(np.hypot(*car_half)), cell_size=0.25)
-    return bool(boxes.overlaps(index, np.array([car_pose], dtype=float), car_half)[0])
+    overlapping = bool(boxes.overlaps(index, np.array([car_pose], dtype=float), car_half)[0])
+    assert boxes.overlaps_one(index, *car_pose, car_half) == overlapping
+    return overlapping
 
 
 def test_footprint_overlap_is_exact():
@@ -188,3 +191,25 @@ def test_footprint_overlap_is_exact():
     # Separated only along the box's own axis: past the end of a rotated box.
     assert not _overlap((0, 0, np.pi / 4), half, (0.9, 0.9, 0.0))
     assert _overlap((0, 0, np.pi / 4), half, (0.45, 0.45, 0.0))
+
+
+def test_one_car_overlap_equals_the_batch_test_beside_walls_and_obstacles(porto):
+    track, _, _ = porto
+    model = scene.track_spec(track).compile()
+    data = mujoco.MjData(model)
+    scene.set_obstacles(model, data, sample_obstacles(track, np.random.default_rng(3), 4))
+    mujoco.mj_kinematics(model, data)
+    boxes, half = Boxes(model), (0.29, 0.155)
+    boxes.refresh(data)
+    index = boxes.index(reach=float(np.hypot(*half)), cell_size=FOOTPRINT_CELL)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, track.length, 3000)
+    w_left, w_right = track.width_at(s)
+    offset = rng.uniform(-w_right - 0.2, w_left + 0.2)  # inside the track, grazing its walls, and through them
+    heading = track.centerline.heading_at(s)
+    xy = track.centerline.point_at(s) + offset[:, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1)
+    poses = np.column_stack([xy, heading + rng.normal(0, 0.6, len(s))])
+    batch = boxes.overlaps(index, poses, half)
+    one = [boxes.overlaps_one(index, *pose, half) for pose in poses.tolist()]
+    np.testing.assert_array_equal(one, batch)
+    assert 0.1 < batch.mean() < 0.9  # both outcomes, many times

@@ -222,8 +222,12 @@ class BatchedKinematic:
                 self._failed[0] = True
                 break
             x, y, yaw = state[:3]
-            if (self._point or not self.rays.boxes.clear(self._footprint, x, y, reach)) and \
-                    self._overlapping(np.array([[x, y, yaw]]))[0]:
+            if self._point:
+                crashed = bool(self.grid.blocked(np.array([[x, y]]))[0])
+            else:
+                crashed = not self.rays.boxes.clear(self._footprint, x, y, reach) and \
+                    self.rays.boxes.overlaps_one(self._footprint, x, y, yaw, self._half)
+            if crashed:
                 self._crashed[0] = True
                 break
         self._x[0], self._time[0] = state, time

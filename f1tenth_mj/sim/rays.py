@@ -92,6 +92,7 @@ class _CellIndex:
         self.count = np.bincount(row, minlength=n_rows)
         self.start = np.cumsum(self.count) - self.count
         self.flat = box_id[order]
+        self.flat_list = self.flat.tolist()
         self.table = None
         if sectors == 1:
             self.table = np.full((n_rows, max(int(self.count.max(initial=0)), 1)), len(boxes))
@@ -216,6 +217,7 @@ class Boxes:
         self._columns = np.ascontiguousarray(self.packed.T)
         self._sides = _sides(self.packed)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
+        self._rows = self.packed[:, :8].tolist()  # Python floats, for overlaps_one
 
     def refresh(self, data: mujoco.MjData) -> None:
         """Re-read the moving boxes from data, if they moved (then `version` counts one more)."""
@@ -345,6 +347,27 @@ class Boxes:
         )
         overlapping[car[~apart]] = True
         return overlapping
+
+    def overlaps_one(self, index: _CellIndex, x: float, y: float, yaw: float, half: tuple[float, float]) -> bool:
+        """`overlaps` of one rectangle at (x, y, yaw), on Python floats: the same test, without numpy's overhead on
+        the handful of boxes near one car, which is most of a crash test's cost when the car runs beside a wall."""
+        cell = index.cell(x, y)
+        first = int(index.start[cell])
+        listed = index.flat_list[first:first + int(index.count[cell])]
+        a, b = half
+        cos_c, sin_c = math.cos(yaw), math.sin(yaw)
+        car_radius = math.hypot(a, b)
+        for box in (*listed, *range(len(self.fixed) + 1, len(self.packed))):
+            cx, cy, c0, c1, s0, s1, hx, hy = self._rows[box]
+            rx, ry = cx - x, cy - y
+            if rx * rx + ry * ry > (car_radius + math.hypot(hx, hy)) ** 2:
+                continue
+            c = abs(s1 * cos_c + s0 * sin_c)
+            s = abs(s0 * cos_c - s1 * sin_c)
+            if not (abs(rx * cos_c + ry * sin_c) > a + hx * c + hy * s or abs(ry * cos_c - rx * sin_c) > b + hx * s + hy * c
+                    or abs(rx * c0 + ry * s0) > hx + a * c + b * s or abs(rx * c1 + ry * s1) > hy + a * s + b * c):
+                return True
+        return False
 
     def _listed_sides(self, index: _CellIndex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(owner (P,), sides (8, P, 4) as in `_sides`) of the pairs of poses (B, 3) with the boxes that index lists for
