@@ -154,6 +154,24 @@ class ClosedLine:
         return _wrap_angle(self.heading[segment] + t * self._heading_steps[segment])
 
 
+class PeriodicTable:
+    """Values at arc lengths s of a closed line, interpolated: np.interp(at, s, values, period=length) to the
+    last bit, with the periodic extension np.interp sorts and copies on every call made once (it is read
+    several times per control decision)."""
+
+    def __init__(self, s, values, length: float):
+        xp = np.asarray(s, dtype=np.float64) % length
+        order = np.argsort(xp)
+        xp, fp = xp[order], np.asarray(values, dtype=np.float64)[order]
+        self.length = abs(length)
+        self.xp = np.concatenate((xp[-1:] - self.length, xp, xp[0:1] + self.length))
+        self.fp = np.concatenate((fp[-1:], fp, fp[0:1]))
+
+    def __call__(self, at):
+        """The values interpolated at arc lengths `at` (wrapped modulo the length)."""
+        return np.interp(np.asarray(at, dtype=np.float64) % self.length, self.xp, self.fp)
+
+
 def _smooth(xy: np.ndarray, smoothing: float) -> np.ndarray:
     """The closed polyline resampled finely and evenly, then blurred along its arc length."""
     closed = np.vstack([xy, xy[:1]])

@@ -4,6 +4,7 @@ from a center-line CSV in the race-track database format."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import contourpy
@@ -13,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from f1tenth_mj.assets import resolve_map
 from f1tenth_mj.grid_cleaning import Cleaning, CleaningLimits, drivable_ring
-from f1tenth_mj.line import ClosedLine
+from f1tenth_mj.line import ClosedLine, PeriodicTable
 from f1tenth_mj.maps import MapError, MapSpec, load_map
 from f1tenth_mj.numeric_csv import read_number_table
 
@@ -78,9 +79,13 @@ class Track:
 
     def width_at(self, s):
         """(w_left, w_right) at arc lengths s (wrapped), interpolated between vertices."""
+        left, right = self._width_tables
+        return left(s), right(s)
+
+    @functools.cached_property
+    def _width_tables(self) -> tuple[PeriodicTable, PeriodicTable]:
         line = self.centerline
-        return (np.interp(s, line.s, self.w_left, period=line.length),
-                np.interp(s, line.s, self.w_right, period=line.length))
+        return PeriodicTable(line.s, self.w_left, line.length), PeriodicTable(line.s, self.w_right, line.length)
 
     @classmethod
     def from_centerline(cls, xy, w_right, w_left, map: MapSpec | None = None, name: str = "track",

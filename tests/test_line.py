@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from f1tenth_mj.line import ClosedLine
+from f1tenth_mj.line import ClosedLine, PeriodicTable
 
 RADIUS = 5.0
 
@@ -146,3 +146,13 @@ def test_bad_lines_are_refused(xy, kwargs, message):
 def test_bad_points_are_refused(circle):
     with pytest.raises(ValueError, match="shape"):
         circle.project(np.zeros((4, 3)))
+
+
+def test_periodic_table_is_numpys_periodic_interpolation_to_the_last_bit():
+    rng = np.random.default_rng(0)
+    s = np.sort(rng.uniform(0.0, 30.0, 200))
+    values = rng.normal(size=200)
+    table = PeriodicTable(s, values, 30.0)
+    at = np.concatenate([rng.uniform(-70.0, 100.0, 5000), s, [0.0, 30.0, -30.0, 1e6]])
+    np.testing.assert_array_equal(table(at), np.interp(at, s, values, period=30.0))
+    assert table(12.5) == np.interp(12.5, s, values, period=30.0)

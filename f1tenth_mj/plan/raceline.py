@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
 
-from f1tenth_mj.line import ClosedLine
+from f1tenth_mj.line import ClosedLine, PeriodicTable
 from f1tenth_mj.numeric_csv import read_number_table
 from f1tenth_mj.plan.mincurv import QP_SPACING, clearance, lap_time_line, min_curvature_line, within_margin
 from f1tenth_mj.plan.speed import SpeedLimits, lap_time, speed_profile
@@ -52,7 +53,11 @@ class Raceline:
 
     def speed_at(self, s):
         """Planned speed at arc lengths s (wrapped), interpolated between vertices."""
-        return np.interp(s, self.line.s, self.v, period=self.line.length)
+        return self._speed_table(s)
+
+    @functools.cached_property
+    def _speed_table(self) -> PeriodicTable:
+        return PeriodicTable(self.line.s, self.v, self.line.length)
 
     def write_csv(self, path) -> Path:
         """Writes the TUM raceline CSV, closed by a repeat of the first row at s = length, like TUM's files.
