@@ -72,16 +72,18 @@ def obstacle_capacity(track, up_to: int, size: float = 0.6, ahead: float = 3.0, 
     layout = _Layout.of(track, size, ahead, behind, min_gap, window, margin, float(start_s))
     squares: list[tuple[float, float]] = []
     placed = layout.placed(squares)
+    own_gaps = layout.own_gaps(placed)
     for i in range(len(layout.s)):
         if len(squares) >= up_to:
             break
         # The ends of the feasible intervals, a millimetre inside, nearest a wall first.
-        ends = [end for lo, hi in layout.feasible(i, placed)
+        ends = [end for lo, hi in layout.feasible(i, placed, own_gaps)
                 for end in (lo + min(1e-3, (hi - lo) / 2), hi - min(1e-3, (hi - lo) / 2))]
         for offset in sorted(ends, key=abs, reverse=True):
             if layout.acceptable(squares, float(layout.s[i]), offset):
                 squares.append((float(layout.s[i]), offset))
                 placed = layout.placed(squares)
+                own_gaps = layout.own_gaps(placed)
                 break
     return len(squares)
 
@@ -151,12 +153,13 @@ class _Layout:
                 keeping += [(-np.inf, b - half - gap), (a + half + gap, np.inf)]
         return _union(keeping)
 
-    def feasible(self, i: int, placed: np.ndarray) -> list[tuple[float, float]]:
-        """Offset intervals where a square at s[i] keeps every rule, given the squares placed (K, 4) by `placed`."""
+    def feasible(self, i: int, placed: np.ndarray, own_gaps) -> list[tuple[float, float]]:
+        """Offset intervals where a square at s[i] keeps every rule, given the squares placed (K, 4) by `placed`
+        and their `own_gaps`."""
         if not self.alone[i] or not len(placed):
             return self.alone[i]
         ds = np.abs(_wrapped(placed[:, 0] - float(self.s[i]), self.track.length))
-        return self._feasible_apart(i, ds.tolist(), placed[:, 1].tolist(), self.own_gaps(placed))
+        return self._feasible_apart(i, ds.tolist(), placed[:, 1].tolist(), own_gaps)
 
     def _feasible_apart(self, i: int, ds: list[float], offsets: list[float], own_gaps) -> list[tuple[float, float]]:
         """feasible(i) from the placed squares' distances along the line from s[i], their offsets and own_gaps, as
