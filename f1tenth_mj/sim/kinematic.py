@@ -223,7 +223,7 @@ class BatchedKinematic:
                 break
             x, y, yaw = state[:3]
             if self._point:
-                crashed = bool(self.grid.blocked(np.array([[x, y]]))[0])
+                crashed = bool(self._overlapping(np.array([[x, y, yaw]]))[0])
             else:
                 crashed = not self.rays.boxes.clear(self._footprint, x, y, reach) and \
                     self.rays.boxes.overlaps_one(self._footprint, x, y, yaw, self._half)

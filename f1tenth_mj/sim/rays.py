@@ -217,7 +217,8 @@ class Boxes:
         self._columns = np.ascontiguousarray(self.packed.T)
         self._sides = _sides(self.packed)
         self._moving_circles = [(cx, cy, math.hypot(hx, hy)) for cx, cy, hx, hy in self.moving[:, [0, 1, 6, 7]].tolist()]
-        self._rows = self.packed[:, :8].tolist()  # Python floats, for overlaps_one
+        # Python floats for overlaps_one: each box's packed columns and its circumradius.
+        self._rows = [(*row, math.hypot(row[6], row[7])) for row in self.packed[:, :8].tolist()]
 
     def refresh(self, data: mujoco.MjData) -> None:
         """Re-read the moving boxes from data, if they moved (then `version` counts one more)."""
@@ -358,9 +359,9 @@ class Boxes:
         cos_c, sin_c = math.cos(yaw), math.sin(yaw)
         car_radius = math.hypot(a, b)
         for box in (*listed, *range(len(self.fixed) + 1, len(self.packed))):
-            cx, cy, c0, c1, s0, s1, hx, hy = self._rows[box]
+            cx, cy, c0, c1, s0, s1, hx, hy, radius = self._rows[box]
             rx, ry = cx - x, cy - y
-            if rx * rx + ry * ry > (car_radius + math.hypot(hx, hy)) ** 2:
+            if rx * rx + ry * ry > (car_radius + radius) ** 2:
                 continue
             c = abs(s1 * cos_c + s0 * sin_c)
             s = abs(s0 * cos_c - s1 * sin_c)
