@@ -349,7 +349,7 @@ def make_planner(
                                     grip=params.plan_grip * params.friction, max_steering=params.max_steering)
     else:
         follower = PurePursuit(course.mincurve, params.wheelbase, lookahead=lookahead, speed_scale=preset.speed_scale,
-                               max_steering=params.max_steering)
+                               max_steering=params.max_steering, lookahead_time=preset.lookahead_time)
     return ModificationPlanner(follower, params, config, speed_rule=speed_rule or preset.speed_rule,
                                v_max_planner=preset.v_max_planner, f_s=preset.f_s, range_proximity=preset.range_proximity)
 

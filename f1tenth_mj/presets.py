@@ -48,6 +48,9 @@ class Preset:
     """One of FOLLOWERS."""
     lookahead: float = 1.0
     """Look-ahead of the follower (m)."""
+    lookahead_time: float = 0.0
+    """Pure pursuit only: look-ahead as the distance the planned speed covers in this time (s), at least
+    `lookahead`; 0 keeps it fixed."""
     speed_scale: float = 1.0
     """Share of the path's planned speed the follower asks for."""
     waypoint_spacing: float = 0.75
@@ -85,6 +88,11 @@ class Preset:
         if self.range_proximity and self.range_noise:
             raise ValueError(f"range_noise {self.range_noise} is added to ranges read as r / max_range: it needs "
                              f"range_proximity 0, not {self.range_proximity}")
+        if self.lookahead_time < 0:
+            raise ValueError(f"lookahead_time must be >= 0 s, got {self.lookahead_time}")
+        if self.lookahead_time and self.follower != "pure_pursuit":
+            raise ValueError(f"lookahead_time {self.lookahead_time} is pure pursuit's; the {self.follower!r} "
+                             f"follower's look-ahead is fixed")
         for field, allowed in (("follower", FOLLOWERS), ("obstacle_rule", OBSTACLE_RULES), ("lap_rule", LAP_RULES)):
             if getattr(self, field) not in allowed:
                 raise ValueError(f"unknown {field} {getattr(self, field)!r}; choose one of {', '.join(allowed)}")

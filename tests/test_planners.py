@@ -48,6 +48,19 @@ def test_pure_pursuit_steers_on_the_arc_to_the_look_ahead_point():
         PurePursuit(_circle_raceline(), PARAMS.wheelbase, lookahead=0.0)
 
 
+def test_a_timed_look_ahead_is_the_planned_speeds_reach_never_shorter_than_the_fixed_one():
+    offset = _state((10.5, 0.0, np.pi / 2))  # 0.5 m outside the circle, parallel to it: steered back in
+    for speed, reach in ((3.0, 1.5), (1.0, 1.0)):  # 0.5 s at 3 m/s is 1.5 m; at 1 m/s, the 1.0 m floor holds
+        timed = PurePursuit(_circle_raceline(speed=speed), PARAMS.wheelbase, lookahead=1.0, lookahead_time=0.5)
+        fixed = PurePursuit(_circle_raceline(speed=speed), PARAMS.wheelbase, lookahead=reach)
+        assert timed(offset) == pytest.approx(fixed(offset))
+    # The longer reach pulls the offset car back to the line less.
+    assert PurePursuit(_circle_raceline(speed=3.0), PARAMS.wheelbase, lookahead_time=0.5)(offset)[1] < \
+        PurePursuit(_circle_raceline(speed=3.0), PARAMS.wheelbase)(offset)[1]
+    with pytest.raises(ValueError, match="lookahead_time must be >= 0 s, got -0.1"):
+        PurePursuit(_circle_raceline(), PARAMS.wheelbase, lookahead_time=-0.1)
+
+
 def _drive(sim, planner, every: int, laps: int, time_limit: float):
     state = sim.reset()
     while state.laps < laps and not (state.crashed or state.physics_failure) and state.time < time_limit:

@@ -31,6 +31,8 @@ def test_the_registry_and_its_errors():
         get_preset("arcade")
     with pytest.raises(ValueError, match="unknown follower 'line'"):
         Preset("x", follower="line")
+    with pytest.raises(ValueError, match="lookahead_time 0.3 is pure pursuit's"):
+        get_preset("paper_code", {"lookahead_time": 0.3})
     with pytest.raises(ValueError, match="unknown preset 'arcade'"):
         tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", preset="arcade")
 
