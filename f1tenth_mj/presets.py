@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from f1tenth_mj.planners import require_positive
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -88,6 +89,9 @@ class Preset:
         if self.range_proximity and self.range_noise:
             raise ValueError(f"range_noise {self.range_noise} is added to ranges read as r / max_range: it needs "
                              f"range_proximity 0, not {self.range_proximity}")
+        # The follower's numbers are checked here too, not only by the follower: evaluation builds its task in
+        # worker processes, where an error would surface as a broken pool instead of one line naming the value.
+        require_positive(lookahead=self.lookahead, speed_scale=self.speed_scale)
         if self.lookahead_time < 0:
             raise ValueError(f"lookahead_time must be >= 0 s, got {self.lookahead_time}")
         if self.lookahead_time and self.follower != "pure_pursuit":

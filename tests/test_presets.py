@@ -31,6 +31,10 @@ def test_the_registry_and_its_errors():
         get_preset("arcade")
     with pytest.raises(ValueError, match="unknown follower 'line'"):
         Preset("x", follower="line")
+    with pytest.raises(ValueError, match="lookahead must be positive, got -1"):
+        get_preset("testbed", {"lookahead": -1})
+    with pytest.raises(ValueError, match="speed_scale must be positive, got 0"):
+        get_preset("testbed", {"speed_scale": 0})
     with pytest.raises(ValueError, match="lookahead_time 0.3 is pure pursuit's"):
         get_preset("paper_code", {"lookahead_time": 0.3})
     with pytest.raises(ValueError, match="unknown preset 'arcade'"):
