@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import TanhModule
+from torchrl.objectives import TD3Loss
 
 from f1tenth_mj.rl.config import NetworkConfig
 
@@ -78,6 +79,26 @@ def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: Net
     net = _ConcatInputs(EnsembleMLP(members, obs_dim + action_dim, 1, cfg))
     return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
 
+
+
+class PopulationTD3Loss(TD3Loss):
+    """TD3Loss whose twin critics run as one ensemble of 2 x members instead of under torch.vmap.
+
+    TD3Loss evaluates its Q copies by vmapping the critic over their stacked parameters; with the member axis
+    inside, vmap's batching of `baddbmm` costs about 1.4x the plain batched products. The copies are folded into
+    the member axis instead, (copies, members, ...) -> (copies * members, ...): the same products, one call each.
+    """
+
+    def _make_vmap(self):
+        super()._make_vmap()
+        self._vmap_qvalue_network00 = self._folded_qvalue_network
+
+    def _folded_qvalue_network(self, tensordict, params):
+        copies, members = tensordict.shape[:2]
+        folded = params.apply(lambda p: p.flatten(0, 1), batch_size=[])
+        with folded.to_module(self.qvalue_network, preserve_module_state=False):
+            out = self.qvalue_network(tensordict.flatten(0, 1))
+        return out.unflatten(0, (copies, members))
 
 def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(weight, bias) of each EnsembleLinear in a loss module's parameter TensorDict, input layer first."""

@@ -30,7 +30,13 @@ from f1tenth_mj.envs import reseed
 from f1tenth_mj.planners.modification import POLICY_KEYS
 from f1tenth_mj.rl.config import EnvConfig, NetworkConfig, OptimConfig
 from f1tenth_mj.rl.population_env import PopulationEnv
-from f1tenth_mj.rl.ensemble import ACTIVATION_CLASSES, make_population_actor, make_population_critic, set_member
+from f1tenth_mj.rl.ensemble import (
+    ACTIVATION_CLASSES,
+    PopulationTD3Loss,
+    make_population_actor,
+    make_population_critic,
+    set_member,
+)
 
 # What a transition needs for TD3; the status entries (crashed, lap_time, ...) stay out of the buffer.
 BUFFER_KEYS = (
@@ -116,9 +122,11 @@ def make_critic(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> ValueOpera
     return ValueOperator(net, in_keys=["action", "observation"])
 
 
-def make_loss_module(cfg: OptimConfig, actor, qvalue, reduction: str = "mean") -> tuple[TD3Loss, SoftUpdate]:
+def make_loss_module(
+    cfg: OptimConfig, actor, qvalue, reduction: str = "mean", loss_class: type[TD3Loss] = TD3Loss
+) -> tuple[TD3Loss, SoftUpdate]:
     """TD3 loss (twin critics, target smoothing, l2) with a TD(0) target, and its soft target updater."""
-    loss = TD3Loss(
+    loss = loss_class(
         actor_network=actor,
         qvalue_network=qvalue,
         num_qvalue_nets=2,
@@ -141,7 +149,7 @@ def make_population_loss(
     members = len(seeds)
     actor = make_population_actor(members, obs_dim, action_dim, net_cfg)
     qvalue = make_population_critic(members, obs_dim, action_dim, net_cfg)
-    loss, updater = make_loss_module(optim_cfg, actor, qvalue, reduction="none")
+    loss, updater = make_loss_module(optim_cfg, actor, qvalue, reduction="none", loss_class=PopulationTD3Loss)
     for member, seed in enumerate(seeds):
         # Drawn as one agent of this seed draws its networks (actor, then each critic): a member starts as
         # the same seed trained alone.
