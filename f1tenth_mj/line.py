@@ -98,6 +98,8 @@ class ClosedLine:
         self._tree = cKDTree(self.xy)
         self._k = min(_CANDIDATES, len(self.xy))
         self._local: _LocalSearch | None = None  # built on the first single-point projection
+        self._last_point: tuple[float, float] | None = None
+        self._last_projection: Projection | None = None
 
     def __len__(self) -> int:
         """Number of vertices."""
@@ -132,10 +134,13 @@ class ClosedLine:
         return Projection(s, side * np.linalg.norm(gap, axis=1), heading)
 
     def _project_one(self, x: float, y: float) -> Projection:
-        """The single-point projection (see _LocalSearch)."""
-        if self._local is None:
-            self._local = _LocalSearch(self)
-        return self._local.project(x, y)
+        """The single-point projection (see _LocalSearch). The last point's is kept: a task's planner, reward and
+        next step's progress each project the same pose onto the same line."""
+        if (x, y) != self._last_point:
+            if self._local is None:
+                self._local = _LocalSearch(self)
+            self._last_point, self._last_projection = (x, y), self._local.project(x, y)
+        return self._last_projection
 
     def _locate(self, s):
         """Segment index and fraction along it for arc lengths s (wrapped modulo the length)."""

@@ -118,6 +118,16 @@ def test_single_and_batch_agree_with_brute_force(pinched):
     np.testing.assert_allclose(singles[:, 2], batch.heading, atol=1e-9)
 
 
+
+def test_a_repeated_point_s_kept_projection_gives_way_to_the_next_point(pinched):
+    """The single-point projection keeps the last point's: the same point again gets it, the next point its own."""
+    rng = np.random.default_rng(2)
+    points = rng.uniform(pinched.xy.min(axis=0), pinched.xy.max(axis=0), (50, 2))
+    for a, b in zip(points[:-1], points[1:]):
+        first = pinched.project(a)
+        assert pinched.project(a) == first
+        np.testing.assert_allclose(pinched.project(b), [v[0] for v in pinched.project(b[None])], atol=1e-9)
+
 def test_point_at_and_heading_at_wrap_and_invert_the_projection(pinched):
     s = np.linspace(-pinched.length, 2.0 * pinched.length, 301)
     points = pinched.point_at(s)
