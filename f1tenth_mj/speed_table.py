@@ -49,6 +49,8 @@ ROWS: dict[str, tuple[Row, ...]] = {
         Row("TD3 update", "one agent, TorchRL TD3Loss", "updates_per_s", "updates"),
         Row("TD3 update", "population of {population}, one TD3Loss call", "population_updates_per_s", "agent updates"),
         Row("TD3 update", "one agent, plain PyTorch (the floor)", "plain_updates_per_s", "updates"),
+        Row("TD3 update", "population of {population}, plain PyTorch (the floor)", "plain_population_updates_per_s",
+            "agent updates"),
     ),
 }
 """The rows of each benchmark, by the `benchmark` name of its summary."""

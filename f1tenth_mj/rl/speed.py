@@ -1,7 +1,8 @@
 """How fast training runs: env steps per second of the real training loop, and the cost of one TD3 update.
 
 `plain_update_ms` is the floor: the same TD3 update (twin critics, target smoothing, delayed actor, soft
-targets, fused Adam) written in plain PyTorch with nn.Linear, without TorchRL's TensorDict machinery.
+targets, fused Adam) of one agent or a population, written in plain PyTorch on the loop's stacked networks,
+without TorchRL's TensorDict machinery.
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict
-from torch import nn
 
 import tasks
 from f1tenth_mj.processes import exit_with_parent
 
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
+from f1tenth_mj.rl.ensemble import EnsembleLinear, EnsembleMLP
 from f1tenth_mj.rl.factories import make_optimizers, make_population_loss
 from f1tenth_mj.rl.train import td3_update, train_population
 
@@ -139,40 +140,45 @@ def update_ms(members: int, repeats: int = 200) -> float:
     return 1e3 * cpu / repeats
 
 
-def _mlp(sizes) -> nn.Sequential:
-    layers = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers += [nn.Linear(a, b)] + ([nn.ReLU()] if i < len(sizes) - 2 else [])
-    return nn.Sequential(*layers)
+def _first_copy(net: EnsembleMLP, x: torch.Tensor, members: int) -> torch.Tensor:
+    """The first `members` of a stacked network's members on x: the twin critics' first copy alone."""
+    for layer in net:
+        x = torch.baddbmm(layer.bias[:members], x, layer.weight[:members]) if isinstance(layer, EnsembleLinear) else layer(x)
+    return x
 
 
-def plain_update_ms(repeats: int = 200) -> float:
-    """CPU milliseconds of the same TD3 update of one agent in plain PyTorch: the floor of the update's cost."""
-    optim, hidden = OptimConfig(), list(NetworkConfig().hidden_sizes)
-    actor = _mlp([OBS_DIM, *hidden, ACTION_DIM])
-    critics = nn.ModuleList(_mlp([OBS_DIM + ACTION_DIM, *hidden, 1]) for _ in range(2))
-    target_actor, target_critics = _mlp([OBS_DIM, *hidden, ACTION_DIM]), nn.ModuleList(_mlp([OBS_DIM + ACTION_DIM, *hidden, 1]) for _ in range(2))
+def plain_update_ms(members: int = 1, repeats: int = 200) -> float:
+    """CPU milliseconds of the same TD3 update of `members` agents in plain PyTorch: the floor of the update's cost.
+
+    The networks are stacked as the training loop's (`ensemble.EnsembleMLP`, the twin critics as 2 x members of
+    them), with fused Adam and without TorchRL's TensorDict machinery; the actor's loss reads the first critic
+    alone, as TD3 defines it.
+    """
+    optim, network = OptimConfig(), NetworkConfig()
+    actor, target_actor = (EnsembleMLP(members, OBS_DIM, ACTION_DIM, network) for _ in range(2))
+    critics, target_critics = (EnsembleMLP(2 * members, OBS_DIM + ACTION_DIM, 1, network) for _ in range(2))
     target_actor.load_state_dict(actor.state_dict())
     target_critics.load_state_dict(critics.state_dict())
     actor_optim = torch.optim.Adam(actor.parameters(), lr=optim.actor_lr, fused=True)
     critic_optim = torch.optim.Adam(critics.parameters(), lr=optim.critic_lr, fused=True)
-    batches = [_batch(1, optim.batch_size)[0] for _ in range(8)]
+    batches = [_batch(members, optim.batch_size) for _ in range(8)]
+
+    def twin_q(net, action, observation):  # (2, members, batch, 1)
+        return net(torch.cat([action, observation], -1).repeat(2, 1, 1)).unflatten(0, (2, members))
 
     def update(batch, update_actor):
         obs, action, nxt = batch["observation"], batch["action"], batch["next"]
         with torch.no_grad():
             noise = (torch.randn_like(action) * optim.policy_noise).clamp(-optim.noise_clip, optim.noise_clip)
             next_action = (torch.tanh(target_actor(nxt["observation"])) + noise).clamp(-1, 1)
-            next_input = torch.cat([next_action, nxt["observation"]], -1)
-            next_q = torch.min(*(q(next_input) for q in target_critics))
+            next_q = twin_q(target_critics, next_action, nxt["observation"]).min(0).values
             target = nxt["reward"] + optim.gamma * (~nxt["terminated"]) * next_q
-        q_input = torch.cat([action, obs], -1)
-        critic_loss = sum(((q(q_input) - target) ** 2).mean() for q in critics)
+        critic_loss = ((twin_q(critics, action, obs) - target) ** 2).mean((2, 3)).sum()
         critic_optim.zero_grad()
         critic_loss.backward()
         critic_optim.step()
         if update_actor:
-            actor_loss = -critics[0](torch.cat([torch.tanh(actor(obs)), obs], -1)).mean()
+            actor_loss = -_first_copy(critics, torch.cat([torch.tanh(actor(obs)), obs], -1), members).mean((1, 2)).sum()
             actor_optim.zero_grad()
             actor_loss.backward()
             actor_optim.step()
@@ -214,10 +220,12 @@ def training_benchmark(track: str, steps: int, population: int, protocol_seeds: 
     out["update_ms"] = round(update_ms(1), 3)
     out["population_update_ms"] = round(update_ms(population), 3)
     out["plain_update_ms"] = round(plain_update_ms(), 3)
+    out["plain_population_update_ms"] = round(plain_update_ms(population), 3)
     # Updates are timed on the CPU clock only: the table's wall column shows the same figure.
     for key, ms, members in (("updates_per_s", out["update_ms"], 1),
                              ("population_updates_per_s", out["population_update_ms"], population),
-                             ("plain_updates_per_s", out["plain_update_ms"], 1)):  # fmt: skip
+                             ("plain_updates_per_s", out["plain_update_ms"], 1),
+                             ("plain_population_updates_per_s", out["plain_population_update_ms"], population)):  # fmt: skip
         out[key] = out[f"{key}_cpu"] = round(1e3 * members / ms, 1)
         loads[key] = round(os.getloadavg()[0], 2)
     out.update(loads=loads, cpus=os.cpu_count())
