@@ -87,6 +87,7 @@ class PopulationTD3Loss(TD3Loss):
     TD3Loss evaluates its Q copies by vmapping the critic over their stacked parameters; with the member axis
     inside, vmap's batching of `baddbmm` costs about 1.4x the plain batched products. The copies are folded into
     the member axis instead, (copies, members, ...) -> (copies * members, ...): the same products, one call each.
+    The actor's loss, which TD3 takes from the first critic, evaluates that critic alone.
     """
 
     def _make_vmap(self):
@@ -94,11 +95,21 @@ class PopulationTD3Loss(TD3Loss):
         self._vmap_qvalue_network00 = self._folded_qvalue_network
 
     def _folded_qvalue_network(self, tensordict, params):
+        """The first tensordict.shape[0] Q copies of params on their copies of the input."""
         copies, members = tensordict.shape[:2]
-        folded = params.apply(lambda p: p.flatten(0, 1), batch_size=[])
+        folded = params[:copies].apply(lambda p: p.flatten(0, 1), batch_size=[])
         with folded.to_module(self.qvalue_network, preserve_module_state=False):
             out = self.qvalue_network(tensordict.flatten(0, 1))
         return out.unflatten(0, (copies, members))
+
+    def actor_loss(self, tensordict):
+        # TD3Loss expands the actor's input to num_qvalue_nets copies and keeps the first copy's values: with one
+        # copy asked for, the second critic's forward and backward pass, a tenth of an update, is not computed.
+        copies, self.num_qvalue_nets = self.num_qvalue_nets, 1
+        try:
+            return super().actor_loss(tensordict)
+        finally:
+            self.num_qvalue_nets = copies
 
 def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(weight, bias) of each EnsembleLinear in a loss module's parameter TensorDict, input layer first."""
