@@ -80,7 +80,6 @@ def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: Net
     return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
 
 
-
 class PopulationTD3Loss(TD3Loss):
     """TD3Loss whose twin critics run as one ensemble of 2 x members instead of under torch.vmap.
 
@@ -104,12 +103,13 @@ class PopulationTD3Loss(TD3Loss):
 
     def actor_loss(self, tensordict):
         # TD3Loss expands the actor's input to num_qvalue_nets copies and keeps the first copy's values: with one
-        # copy asked for, the second critic's forward and backward pass, a tenth of an update, is not computed.
+        # copy asked for, the second critic's forward and backward pass (6-8 % of an update) are not computed.
         copies, self.num_qvalue_nets = self.num_qvalue_nets, 1
         try:
             return super().actor_loss(tensordict)
         finally:
             self.num_qvalue_nets = copies
+
 
 def _layers(params) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(weight, bias) of each EnsembleLinear in a loss module's parameter TensorDict, input layer first."""
