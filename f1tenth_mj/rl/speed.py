@@ -23,7 +23,7 @@ import tasks
 from f1tenth_mj.processes import exit_with_parent
 
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
-from f1tenth_mj.rl.ensemble import EnsembleLinear, EnsembleMLP
+from f1tenth_mj.rl.ensemble import EnsembleMLP
 from f1tenth_mj.rl.factories import make_optimizers, make_population_loss
 from f1tenth_mj.rl.train import td3_update, train_population
 
@@ -130,10 +130,17 @@ def update_ms(members: int, repeats: int = 200) -> float:
     loss, updater = make_population_loss(optim, network, list(range(members)), OBS_DIM, ACTION_DIM)
     actor_optim, critic_optim = make_optimizers(optim, loss)
     batches = [_batch(members, optim.batch_size) for _ in range(8)]
+    return _update_cpu_ms(
+        lambda i: td3_update(batches[i % 8], loss, critic_optim, actor_optim, updater, update_actor=i % 2 == 1), repeats
+    )
+
+
+def _update_cpu_ms(update, repeats: int) -> float:
+    """CPU milliseconds per call of update(i), i counting the calls, after 10 warm-up calls."""
 
     def run(n):
         for i in range(n):
-            td3_update(batches[i % 8], loss, critic_optim, actor_optim, updater, update_actor=i % 2 == 1)
+            update(i)
 
     run(10)
     _, cpu = _timed(lambda: run(repeats))
@@ -142,9 +149,7 @@ def update_ms(members: int, repeats: int = 200) -> float:
 
 def _first_copy(net: EnsembleMLP, x: torch.Tensor, members: int) -> torch.Tensor:
     """The first `members` of a stacked network's members on x: the twin critics' first copy alone."""
-    for layer in net:
-        x = torch.baddbmm(layer.bias[:members], x, layer.weight[:members]) if isinstance(layer, EnsembleLinear) else layer(x)
-    return x
+    return torch.func.functional_call(net, {name: p[:members] for name, p in net.named_parameters()}, (x,))
 
 
 def plain_update_ms(members: int = 1, repeats: int = 200) -> float:
@@ -186,13 +191,7 @@ def plain_update_ms(members: int = 1, repeats: int = 200) -> float:
                 for net, target_net in ((actor, target_actor), (critics, target_critics)):
                     torch._foreach_lerp_(list(target_net.parameters()), list(net.parameters()), optim.tau)
 
-    def run(n):
-        for i in range(n):
-            update(batches[i % 8], i % 2 == 1)
-
-    run(10)
-    _, cpu = _timed(lambda: run(repeats))
-    return 1e3 * cpu / repeats
+    return _update_cpu_ms(lambda i: update(batches[i % 8], i % 2 == 1), repeats)
 
 
 PROTOCOL_STEPS = 100_000
