@@ -29,7 +29,7 @@ from f1tenth_mj.evaluation import benchmark, plots, tables
 from f1tenth_mj.maps import load_map
 from f1tenth_mj.progress import Progress
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.presets import DEFAULT_PRESET
+from f1tenth_mj.presets import DEFAULT_PRESET, get_preset
 from f1tenth_mj.rl.config import TrainConfig, apply_settings
 from f1tenth_mj.rl.logs import plot_training_curve
 from f1tenth_mj.rl.train import train_population
@@ -76,11 +76,18 @@ class Protocol:
     training: dict = dataclasses.field(default_factory=dict)
     """Training settings of every run besides PROTOCOL_SETTINGS, as "section.field": value (e.g. "env.preset":
     "paper_code", "optim.exploration_kind": "ou"); the others keep TrainConfig's defaults (the paper's)."""
+    simulator_preset_changes: dict = dataclasses.field(default_factory=dict)
+    """Changes to the preset for one simulator's runs and baselines, on top of the training's
+    "env.preset_changes", by simulator (e.g. {"mujoco": {"speed_scale": 0.7}}: each car at a speed its grip holds)."""
 
     @property
     def preset(self) -> str:
         """The environment preset every run trains in and the baselines race in."""
         return self.training.get("env.preset", DEFAULT_PRESET)
+
+    def preset_changes(self, simulator: str) -> dict:
+        """The changes to the preset that `simulator`'s runs train in and its baselines race in."""
+        return {**self.training.get("env.preset_changes", {}), **self.simulator_preset_changes.get(simulator, {})}
 
     @classmethod
     def quick(cls, track: str = "oval_small") -> "Protocol":
@@ -100,6 +107,13 @@ class Protocol:
         if owned:
             raise ValueError(f"training settings {owned} are the protocol's own (tasks, seeds, simulators, steps)")
         apply_settings(TrainConfig(), self.training)  # an unknown or bad setting fails here, naming it
+        for simulator, changes in self.simulator_preset_changes.items():
+            if simulator not in self.simulators:
+                raise ValueError(f"preset changes for simulator {simulator!r}, which the protocol does not run "
+                                 f"(it runs {', '.join(self.simulators)})")
+            if not isinstance(changes, dict):
+                raise ValueError(f"preset changes for {simulator} must be a JSON object, got {changes!r}")
+            get_preset(self.preset, self.preset_changes(simulator))  # a bad field or value fails here, naming it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +187,10 @@ def _check_same_runs(root: Path, protocol: Protocol) -> None:
     if stored.get("training", {}) != protocol.training:
         raise ValueError(f"{root} holds runs trained with the settings {stored.get('training', {})}, not "
                          f"{protocol.training}: give another --out, or --fresh to discard them")
+    if stored.get("simulator_preset_changes", {}) != protocol.simulator_preset_changes:
+        raise ValueError(f"{root} holds runs trained with the simulators' preset changes "
+                         f"{stored.get('simulator_preset_changes', {})}, not {protocol.simulator_preset_changes}: "
+                         "give another --out, or --fresh to discard them")
     old, reference = stored["track"], protocol.track
     if old == reference:
         return
@@ -210,6 +228,7 @@ def run_config(protocol: Protocol, run: Run, until: int) -> TrainConfig:
     config = apply_settings(TrainConfig(), protocol.training)
     config.env.task, config.env.track, config.env.simulator, config.env.seed = (
         run.task, protocol.track, run.simulator, run.seed)
+    config.env.preset_changes = protocol.preset_changes(run.simulator)
     config.collector.steps, config.collector.warmup_steps = until, protocol.warmup_steps
     config.logging.progress_bar = False
     # Short runs still checkpoint a few times, so an interrupted protocol loses little.
@@ -389,9 +408,14 @@ def evaluations(protocol: Protocol) -> list[Evaluation]:
 
     def add(folder: str, agent: str, simulator: str, obstacles: bool, run: Run | None):
         laps = protocol.laps_obstacles if obstacles else protocol.laps_no_obstacles
-        # A baseline races in the protocol's preset, a trained agent in its run's own task.
-        preset = protocol.preset if run is None else None
-        setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed, preset=preset)
+        # A baseline races in the protocol's preset with the simulator's changes (the trained agents' own
+        # follower); a trained agent in its run's own task, in any simulator.
+        if run is None:
+            preset, changes = protocol.preset, tuple(protocol.preset_changes(simulator).items())
+        else:
+            preset, changes = None, ()
+        setup = benchmark.Setup(agent, protocol.track, simulator, obstacles, protocol.seed, preset=preset,
+                                preset_changes=changes)
         found.setdefault(folder, Evaluation(folder, setup, laps, run))
 
     for simulator in protocol.simulators:
@@ -606,7 +630,9 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         "",
         f"Training settings besides TrainConfig's defaults (the paper's), in every run's `config.json`: "
         + (", ".join(f"`{k}` {v}" for k, v in protocol.training.items()) or "none")
-        + f". Environment preset `{protocol.preset}`: the trained agents and the baselines race in it.",
+        + f". Environment preset `{protocol.preset}`: the trained agents and the baselines race in it"
+        + "".join(f"; in {sim}, with the changes {changes}" for sim, changes in protocol.simulator_preset_changes.items())
+        + " (an agent raced in another simulator keeps its own run's settings).",
         "",
     ]
     for name, rows in summary["tables"].items():

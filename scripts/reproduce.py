@@ -7,7 +7,9 @@
         --exploration-kind ou --exploration-noise 0.3 --warmup-policy actor   # in the authors' environment
 
 Every training setting of scripts/train.py besides a run's identity and length is a flag here too, applied to
-every run (and recorded in protocol.json); the baselines race in the runs' --preset.
+every run (and recorded in protocol.json); the baselines race in the runs' --preset with its changes.
+--simulator-preset-changes gives one simulator's runs and baselines more changes (the MuJoCo car at the speed its
+tyres hold); an agent raced in the other simulator (the transfer) keeps its own run's settings.
 
 Rerunning after an interruption skips what is finished and continues what is not; nothing is deleted
 unless --fresh. The summary JSON is printed last.
@@ -56,6 +58,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="where the work runs: local processes (default) or a Ray cluster")
     parser.add_argument("--address", help="Ray cluster to join with --engine ray: auto or HOST:PORT (default: start one here)")
     parser.add_argument("--fresh", action="store_true", help="discard the runs and evaluations in --out and start over")
+    parser.add_argument("--simulator-preset-changes", type=cli_errors.json_object, metavar="JSON",
+                        help="changes to the preset for one simulator's runs and baselines, on top of "
+                             "--preset-changes, by simulator (e.g. '{\"mujoco\": {\"speed_scale\": 0.7}}')")
     parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's results block")
     add_config_flags(parser, exclude=PROTOCOL_SETTINGS)
     args = parser.parse_args(argv)
@@ -78,7 +83,8 @@ def protocol_from_flags(args) -> Protocol:
     """The protocol (or --quick's) with the options given."""
     protocol = Protocol.quick(args.track or "oval_small") if args.quick else Protocol(track=args.track)
     overrides = {name: getattr(args, name) for name in
-                 ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers")
+                 ("tasks", "seeds", "simulators", "steps", "laps_no_obstacles", "laps_obstacles", "workers",
+                  "simulator_preset_changes")
                  if getattr(args, name) is not None}
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
     return dataclasses.replace(protocol, **overrides, training=given_flags(args))

@@ -279,3 +279,30 @@ def test_every_run_trains_with_the_protocols_settings_and_another_setting_is_ref
     assert (config.env.preset, config.optim.exploration_kind, config.env.task) == ("paper_code", "ou", "cth_mincurve")
     with pytest.raises(ValueError, match="trained with the settings"):
         reproduce(changed, out, log=lambda _: None)
+
+
+def test_a_simulators_preset_changes_reach_its_runs_and_baselines_and_transfers_keep_the_agents_own():
+    protocol = tiny_protocol(simulators=("kinematic", "mujoco"), training={"env.preset_changes": {"lookahead": 1.5}},
+                             simulator_preset_changes={"mujoco": {"speed_scale": 0.7}})
+    trained = {run.simulator: run_config(protocol, run, protocol.steps).env.preset_changes for run in runs(protocol)}
+    assert trained == {"kinematic": {"lookahead": 1.5}, "mujoco": {"lookahead": 1.5, "speed_scale": 0.7}}
+    setups = {e.folder: e.setup for e in evaluations(protocol)}
+    for simulator in ("kinematic", "mujoco"):
+        for baseline in ("benchmark1/pure_pursuit", "benchmark2/follow_the_gap"):
+            setup = setups[f"eval/{simulator}/{baseline}"]
+            assert (setup.preset, dict(setup.preset_changes)) == ("testbed", trained[simulator])
+    for folder in ("eval/mujoco/benchmark2/cth_mincurve/seed0", "eval/transfer/kinematic_to_mujoco/cth_mincurve/seed0"):
+        assert (setups[folder].preset, setups[folder].preset_changes) == (None, ())  # its run's config.json says
+
+
+def test_bad_simulator_preset_changes_are_refused_naming_them(tiny):
+    with pytest.raises(ValueError, match="simulator 'mujoco', which the protocol does not run"):
+        tiny_protocol(simulator_preset_changes={"mujoco": {"speed_scale": 0.7}})
+    with pytest.raises(ValueError, match="must be a JSON object, got 0.7"):
+        tiny_protocol(simulator_preset_changes={"kinematic": 0.7})
+    with pytest.raises(ValueError, match="speed_scale must be positive, got 0"):
+        tiny_protocol(simulator_preset_changes={"kinematic": {"speed_scale": 0}})
+    protocol, out, _ = tiny
+    changed = dataclasses.replace(protocol, simulator_preset_changes={"kinematic": {"speed_scale": 0.7}})
+    with pytest.raises(ValueError, match="simulators' preset changes"):
+        reproduce(changed, out, log=lambda _: None)
