@@ -22,6 +22,7 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
+from f1tenth_mj.evaluation.agents import run_track
 from f1tenth_mj.evaluation.avoidability import avoidability, crash_causes
 from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
 from f1tenth_mj.presets import PRESETS
@@ -46,7 +47,8 @@ def main(argv: list[str] | None = None) -> None:
         if args.agent is not None:
             args.run, args.step = _run_checkpoint(args.agent)
             env = json.loads((args.run / "config.json").read_text())["env"]
-            args.task, args.track, args.preset = env["task"], env["track"], env.get("preset", args.preset)
+            args.task, args.preset = env["task"], env.get("preset", args.preset)
+            args.track = run_track(args.run, env["track"])
             args.simulator = env["simulator"]
             args.num_beams = [env["num_beams"]] if env.get("num_beams") else None
         args.track = track_argument(args.track, args.maps_dir)

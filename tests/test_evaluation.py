@@ -17,7 +17,7 @@ import pytest
 from conftest import REPO
 
 from f1tenth_mj.evaluation import benchmark, tables
-from f1tenth_mj.evaluation.agents import AgentSpec
+from f1tenth_mj.evaluation.agents import AgentSpec, run_track
 from f1tenth_mj.presets import get_preset
 from f1tenth_mj.processes import stop_pool
 
@@ -332,3 +332,12 @@ def test_stopping_a_pool_ends_its_workers_mid_episode():
     stop_pool(pool)
     # A worker's sentinel is ready once it has ended (is_alive can race the pool's own thread reaping it).
     assert all(multiprocessing.connection.wait([p.sentinel], timeout=10) for p in processes)
+
+
+def test_a_protocol_runs_map_resolves_from_its_results_folder_and_other_runs_keep_theirs(tmp_path):
+    run = tmp_path / "results" / "runs" / "kinematic" / "cth_mincurve" / "seed0"
+    run.mkdir(parents=True)
+    assert run_track(run, "../maps/porto.yaml") == "../maps/porto.yaml"  # a train.py run: as it was given
+    (tmp_path / "results" / "protocol.json").write_text("{}")
+    assert run_track(run, "../maps/porto.yaml") == str(tmp_path / "maps" / "porto.yaml")
+    assert run_track(run, "oval_small") == "oval_small"

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
@@ -19,6 +20,16 @@ BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
 ACTING = ("actor", "critic")
 """How a trained agent picks its action: by its actor, or (a diagnostic) by its twin critics' best of 81 actions."""
+
+
+def run_track(run_dir, track: str) -> str:
+    """A run's track (its config.json's) as load_course takes it from the working directory: a protocol's runs
+    name their map relative to the results folder (the nearest folder above the run with a protocol.json), other
+    runs as train.py was given it."""
+    if Path(track).suffix not in (".yaml", ".yml") or Path(track).is_absolute():
+        return track
+    root = next((folder for folder in Path(run_dir).resolve().parents if (folder / "protocol.json").is_file()), None)
+    return track if root is None else os.path.normpath(root / track)
 
 
 class Baseline:

@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 import concurrent.futures  # noqa: E402
 
 from f1tenth_mj.evaluation import benchmark  # noqa: E402
+from f1tenth_mj.evaluation.agents import run_track  # noqa: E402
 from f1tenth_mj.evaluation.tables import row_name  # noqa: E402
 from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
@@ -65,7 +66,7 @@ def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
     """Completion and lap time of a run's checkpoint over `laps` laps with obstacles in its own task (the
     benchmark's episodes 0..laps-1 of seed `seed`)."""
     env_cfg = EnvConfig(**json.loads((Path(run) / "config.json").read_text())["env"])
-    setup = benchmark.Setup(f"{run}:{step}", env_cfg.track, env_cfg.simulator, True, seed)
+    setup = benchmark.Setup(f"{run}:{step}", run_track(run, env_cfg.track), env_cfg.simulator, True, seed)
     result = benchmark.summarize(benchmark.evaluate(setup, laps, workers=1))
     return {
         "run": str(run), "task": env_cfg.task, "seed": env_cfg.seed, "simulator": env_cfg.simulator, "step": step,
