@@ -65,7 +65,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             spec.check()
         get_preset(args.preset or DEFAULT_PRESET, args.preset_changes)
         if args.act_by != "actor" and any(spec.run_dir is None for spec in args.specs):
-            raise ValueError(f"--act-by {args.act_by} needs trained runs; a baseline has no critic")
+            raise ValueError(f"--act-by {args.act_by} needs trained runs; a baseline has no trained networks")
         args.folder = ResultsFolder(args.out, dict(
             agents=args.agents, track=str(args.track), simulator=args.simulator, obstacles=args.obstacles,
             seed=args.seed, time_limit=args.time_limit, preset=args.preset, laps=args.laps,
@@ -77,7 +77,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def _from_runs(specs: list[AgentSpec], name: str, fallback: str | None) -> str:
     """The track or simulator that the training runs among the agents share (fallback when there is none)."""
-    values = {spec.run_meta()[name] for spec in specs if spec.run_dir is not None}
+    values = {spec.track() if name == "track" else spec.run_meta()[name] for spec in specs if spec.run_dir is not None}
     if len(values) > 1:
         raise ValueError(f"the training runs differ in {name} ({', '.join(sorted(values))}): give --{name}")
     if not values and fallback is None:

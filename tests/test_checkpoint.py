@@ -163,3 +163,33 @@ def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path
     assert len(set(chosen)) > 1  # it reads the observation
     with pytest.raises(ValueError, match="at least 2 candidate actions"):
         checkpoint.load_critic_policy(path, candidates=1)
+
+
+def test_a_target_policy_drives_by_the_target_actor_stored_as_the_population_stacks_it(tmp_path):
+    import numpy as np
+
+    from f1tenth_mj.planners.modification import POLICY_KEYS
+
+    torch.manual_seed(0)
+    obs_dim, hidden = 14, (8, 8)
+    meta = {"obs_dim": obs_dim, "action_dim": 1, "hidden_sizes": list(hidden), "activation": "relu"}
+    loss = {}
+    for i, (a, b) in zip((0, 2, 4), [(obs_dim, 8), (8, 8), (8, 1)]):
+        loss[f"target_actor_network_params.module.0.module.{i}.weight"] = torch.randn(a, b)
+        loss[f"target_actor_network_params.module.0.module.{i}.bias"] = torch.randn(1, b)
+    loss["qvalue_network_params.module.net.0.weight"] = torch.zeros(1)  # the rest of a loss state: ignored
+    path = tmp_path / "step_0000100.pt"
+    torch.save({"meta": meta, "loss": loss}, path)
+    policy = checkpoint.load_target_policy(path)
+
+    w = [loss[f"target_actor_network_params.module.0.module.{i}.{p}"].numpy() for i in (0, 2, 4) for p in ("weight", "bias")]
+    rng = np.random.default_rng(0)
+    actions = []
+    for _ in range(10):
+        sizes = {"speed": 1, "steering": 1, "pp_speed": 1, "pp_steering": 1, "ranges": obs_dim - 4}
+        observation = {key: rng.uniform(-1, 1, sizes[key]).astype(np.float32) for key in POLICY_KEYS}
+        x = np.concatenate([observation[key] for key in POLICY_KEYS])
+        by_hand = np.tanh(np.maximum(np.maximum(x @ w[0] + w[1], 0) @ w[2] + w[3], 0) @ w[4] + w[5])[0]
+        actions.append(policy(observation))
+        np.testing.assert_allclose(actions[-1], by_hand, rtol=1e-5, atol=1e-6)
+    assert len({float(a[0]) for a in actions}) > 1  # it reads the observation

@@ -64,7 +64,7 @@ CASES = [
     ("evaluate", ["pure_pursuit", *SETUP, "--preset-changes", "0.8", "--out", "{tmp}/out"],
      "--preset-changes: not a JSON object: '0.8'"),
     ("evaluate", ["pure_pursuit", *SETUP, "--act-by", "critic", "--out", "{tmp}/out"],
-     "--act-by critic needs trained runs; a baseline has no critic"),
+     "--act-by critic needs trained runs; a baseline has no trained networks"),
     ("evaluate", ["{empty_run}", *SETUP, "--out", "{tmp}/out"], "{empty_run} has no checkpoints yet"),
     ("evaluate", ["pure_pursuit", "--track", "{garbage}", "--out", "{tmp}/out"], "garbage.yaml: not valid YAML"),
     ("render", ["pure_pursuit", *SETUP, "--out", "{garbage}/lap.mp4"], "garbage.yaml is a file"),

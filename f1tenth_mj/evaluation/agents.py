@@ -18,8 +18,9 @@ from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
-ACTING = ("actor", "critic")
-"""How a trained agent picks its action: by its actor, or (a diagnostic) by its twin critics' best of 81 actions."""
+ACTING = ("actor", "critic", "target")
+"""How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or
+by its target actor (TD3's Polyak average of the actor)."""
 
 
 def run_track(run_dir, track: str) -> str:
@@ -97,6 +98,10 @@ class AgentSpec:
         return dict(task=env["task"], track=env["track"], simulator=env["simulator"],
                     hidden_sizes=list(network["hidden_sizes"]), activation=network["activation"])
 
+    def track(self) -> str:
+        """The run's track as load_course takes it from the working directory (run_track)."""
+        return run_track(self.run_dir, self.run_meta()["track"])
+
     @property
     def task(self) -> str:
         """The task a run trained on, or the baseline's name."""
@@ -140,12 +145,14 @@ class AgentSpec:
 
     def policy(self, act_by: str = "actor"):
         """The run's deterministic actor, driving a task from its observations (checkpoint.Policy); with
-        act_by="critic" its twin critics' best action instead (checkpoint.CriticPolicy, a diagnostic)."""
+        act_by="critic" its twin critics' best action instead (checkpoint.CriticPolicy), with act_by="target" its
+        target actor (diagnostics)."""
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
 
         if act_by not in ACTING:
             raise ValueError(f"unknown act_by {act_by!r}; choose one of {', '.join(ACTING)}")
-        load = checkpoint.load_policy if act_by == "actor" else checkpoint.load_critic_policy
+        load = {"actor": checkpoint.load_policy, "critic": checkpoint.load_critic_policy,
+                "target": checkpoint.load_target_policy}[act_by]
         return load(self.checkpoint_file(), self.run_meta())
 
     def check(self) -> None:

@@ -138,8 +138,9 @@ def add_setup_flags(parser) -> None:
     parser.add_argument("--preset", choices=PRESETS, default=None,
                         help="preset to race in (default: a trained agent's own; the testbed for a baseline)")
     parser.add_argument("--act-by", choices=ACTING, default="actor",
-                        help="a trained agent acts by its actor, or by its twin critics' best of 81 actions "
-                             "(a diagnostic: does the critic know better than the actor?)")
+                        help="a trained agent acts by its actor, or (diagnostics) by its twin critics' best of 81 actions "
+                             "(does the critic know better than the actor?) or by its target actor (TD3's "
+                             "Polyak average of the actor)")
     parser.add_argument("--preset-changes", type=cli_errors.json_object, default={}, metavar="JSON",
                         help='changes to that preset\'s settings by field, e.g. {"speed_scale": 0.85} (on top of a '
                              "trained agent's own changes when --preset is not given)")
@@ -165,7 +166,7 @@ class Evaluator:
         self.setup = setup
         spec = AgentSpec.parse(setup.agent)
         if spec.run_dir is None and setup.act_by != "actor":
-            raise ValueError(f"act_by {setup.act_by!r} needs a trained run; {setup.agent} has no critic")
+            raise ValueError(f"act_by {setup.act_by!r} needs a trained run; {setup.agent} has no trained networks")
         env = EnvConfig(**spec.env()) if spec.run_dir else EnvConfig()
         options = {**env.race_options(), "track": setup.track, "simulator": setup.simulator,
                    "obstacles": setup.obstacles}

@@ -242,3 +242,18 @@ def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> P
     actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
     actor.load_state_dict(state["actor"])
     return Policy(actor, meta)
+
+
+def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
+    """A diagnostic policy: the checkpoint's target actor (TD3's Polyak average of its actor, `tau` per update)
+    where its actor would drive; whether an averaged actor races better than the latest one."""
+    state, meta, network = _load_for_acting(path, expected_meta)
+    actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
+    prefix = "target_actor_network_params."
+    target = {key[len(prefix):]: value for key, value in state["loss"].items() if key.startswith(prefix)}
+    # A population member's layers are stored as the stacked networks hold them: weight (in, out), bias (1, out);
+    # the action bounds are the actor's own.
+    layers = {key: target[key].T if key.endswith(".weight") else target[key].reshape(value.shape)
+              for key, value in actor.state_dict().items() if key.endswith((".weight", ".bias"))}
+    actor.load_state_dict({**actor.state_dict(), **layers})
+    return Policy(actor, meta)
