@@ -339,5 +339,7 @@ def test_a_protocol_runs_map_resolves_from_its_results_folder_and_other_runs_kee
     run.mkdir(parents=True)
     assert run_track(run, "../maps/porto.yaml") == "../maps/porto.yaml"  # a train.py run: as it was given
     (tmp_path / "results" / "protocol.json").write_text("{}")
-    assert run_track(run, "../maps/porto.yaml") == str(tmp_path / "maps" / "porto.yaml")
+    found = run_track(run, "../maps/porto.yaml")
+    assert not os.path.isabs(found)  # results name no absolute paths
+    assert os.path.abspath(found) == str((tmp_path / "maps" / "porto.yaml").resolve())
     assert run_track(run, "oval_small") == "oval_small"

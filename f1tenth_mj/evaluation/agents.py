@@ -26,11 +26,11 @@ by its target actor (TD3's Polyak average of the actor)."""
 def run_track(run_dir, track: str) -> str:
     """A run's track (its config.json's) as load_course takes it from the working directory: a protocol's runs
     name their map relative to the results folder (the nearest folder above the run with a protocol.json), other
-    runs as train.py was given it."""
+    runs as train.py was given it. A relative path stays relative (results name no absolute paths)."""
     if Path(track).suffix not in (".yaml", ".yml") or Path(track).is_absolute():
         return track
     root = next((folder for folder in Path(run_dir).resolve().parents if (folder / "protocol.json").is_file()), None)
-    return track if root is None else os.path.normpath(root / track)
+    return track if root is None else os.path.relpath(root / track)
 
 
 class Baseline:
