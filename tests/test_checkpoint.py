@@ -125,10 +125,19 @@ def test_a_checkpoint_of_another_run_is_refused_for_evaluation(tmp_path):
         AgentSpec.parse(str(run)).check()
 
 
-def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path):
+def _random_observation(rng, obs_dim: int):
+    """A task observation of uniform values in [-1, 1] with obs_dim - 4 ranges, and its network input vector."""
     import numpy as np
 
-    from f1tenth_mj.planners.modification import POLICY_KEYS
+    from f1tenth_mj.planners.modification import POLICY_KEYS, policy_vector
+
+    sizes = {"speed": 1, "steering": 1, "pp_speed": 1, "pp_steering": 1, "ranges": obs_dim - 4}
+    observation = {key: rng.uniform(-1, 1, sizes[key]).astype(np.float32) for key in POLICY_KEYS}
+    return observation, policy_vector(observation)
+
+
+def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path):
+    import numpy as np
 
     torch.manual_seed(0)
     obs_dim, hidden = 14, (8, 8)
@@ -154,9 +163,7 @@ def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path
     rng = np.random.default_rng(0)
     chosen = []
     for _ in range(20):
-        sizes = {"speed": 1, "steering": 1, "pp_speed": 1, "pp_steering": 1, "ranges": obs_dim - 4}
-        observation = {key: rng.uniform(-1, 1, sizes[key]).astype(np.float32) for key in POLICY_KEYS}
-        vector = np.concatenate([observation[key] for key in POLICY_KEYS])
+        observation, vector = _random_observation(rng, obs_dim)
         action = policy(observation)
         assert action.shape == (1,) and action[0] == pytest.approx(grid[np.argmax(q_min(vector, grid))])
         chosen.append(action[0])
@@ -167,8 +174,6 @@ def test_a_critic_policy_acts_by_the_larger_of_the_twin_critics_minimum(tmp_path
 
 def test_a_target_policy_drives_by_the_target_actor_stored_as_the_population_stacks_it(tmp_path):
     import numpy as np
-
-    from f1tenth_mj.planners.modification import POLICY_KEYS
 
     torch.manual_seed(0)
     obs_dim, hidden = 14, (8, 8)
@@ -186,9 +191,7 @@ def test_a_target_policy_drives_by_the_target_actor_stored_as_the_population_sta
     rng = np.random.default_rng(0)
     actions = []
     for _ in range(10):
-        sizes = {"speed": 1, "steering": 1, "pp_speed": 1, "pp_steering": 1, "ranges": obs_dim - 4}
-        observation = {key: rng.uniform(-1, 1, sizes[key]).astype(np.float32) for key in POLICY_KEYS}
-        x = np.concatenate([observation[key] for key in POLICY_KEYS])
+        observation, x = _random_observation(rng, obs_dim)
         by_hand = np.tanh(np.maximum(np.maximum(x @ w[0] + w[1], 0) @ w[2] + w[3], 0) @ w[4] + w[5])[0]
         actions.append(policy(observation))
         np.testing.assert_allclose(actions[-1], by_hand, rtol=1e-5, atol=1e-6)
