@@ -285,7 +285,7 @@ class RacingTask(base.Task):
     def get_reward(self, physics: RacingPhysics) -> float:
         state = physics.state
         if state.crashed or state.physics_failure:
-            return rewards.CRASH_REWARD
+            return self.preset.crash_reward
         if self._lap_complete(state):
             return rewards.LAP_REWARD
         return float(self.reward_fn(self._reward_step(state)))

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 
 from f1tenth_mj.planners import require_positive
+from f1tenth_mj.rewards import CRASH_REWARD
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -82,6 +83,9 @@ class Preset:
     """Time (s) after the start that must pass before the "near_start" rule counts a lap."""
     time_limit: float | None = None
     """Episode time limit (s); None: three planned lap times plus 5 s."""
+    crash_reward: float = CRASH_REWARD
+    """Reward of the step that crashes (the paper's -1); a training change weighs a crash against the reward
+    signal without changing the signal."""
 
     def __post_init__(self):
         if self.range_proximity < 0:
@@ -92,6 +96,8 @@ class Preset:
         # The follower's numbers are checked here too, not only by the follower: evaluation builds its task in
         # worker processes, where an error would surface as a broken pool instead of one line naming the value.
         require_positive(lookahead=self.lookahead, speed_scale=self.speed_scale)
+        if not (isinstance(self.crash_reward, (int, float)) and -1e6 < self.crash_reward <= 0):
+            raise ValueError(f"crash_reward must be a number <= 0, got {self.crash_reward!r}")
         if self.lookahead_time < 0:
             raise ValueError(f"lookahead_time must be >= 0 s, got {self.lookahead_time}")
         if self.lookahead_time and self.follower != "pure_pursuit":

@@ -211,3 +211,19 @@ def test_range_proximity_reads_near_ranges_spread_and_is_refused_with_range_nois
         get_preset("paper_code", {"range_proximity": 0.25})
     with pytest.raises(ValueError, match="range_proximity must be >= 0 m, got -1"):
         Preset("x", range_proximity=-1)
+
+
+def test_a_crash_is_rewarded_by_the_presets_crash_reward_and_a_positive_one_is_refused():
+    for crash_reward in (-1.0, -5.0):
+        env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic", seed=0, obstacles=False,
+                         preset=get_preset("testbed", {"crash_reward": crash_reward}))
+        env.reset()
+        for _ in range(100):
+            timestep = env.step(np.ones(1, np.float32))  # full lock to one side: into a wall
+            if timestep.last():
+                break
+        assert env.physics.state.crashed and timestep.discount == 0.0 and timestep.reward == crash_reward
+    assert PRESETS["testbed"].crash_reward == -1.0  # the paper's
+    for bad in (1, float("nan"), "x"):
+        with pytest.raises(ValueError, match="crash_reward must be a number <= 0"):
+            get_preset("testbed", {"crash_reward": bad})
