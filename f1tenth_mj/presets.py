@@ -97,7 +97,7 @@ class Preset:
         # worker processes, where an error would surface as a broken pool instead of one line naming the value.
         require_positive(lookahead=self.lookahead, speed_scale=self.speed_scale)
         if not (isinstance(self.crash_reward, (int, float)) and -1e6 < self.crash_reward <= 0):
-            raise ValueError(f"crash_reward must be a number <= 0, got {self.crash_reward!r}")
+            raise ValueError(f"crash_reward must be a number in (-1e6, 0], got {self.crash_reward!r}")
         if self.lookahead_time < 0:
             raise ValueError(f"lookahead_time must be >= 0 s, got {self.lookahead_time}")
         if self.lookahead_time and self.follower != "pure_pursuit":

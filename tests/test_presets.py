@@ -224,6 +224,6 @@ def test_a_crash_is_rewarded_by_the_presets_crash_reward_and_a_positive_one_is_r
                 break
         assert env.physics.state.crashed and timestep.discount == 0.0 and timestep.reward == crash_reward
     assert PRESETS["testbed"].crash_reward == -1.0  # the paper's
-    for bad in (1, float("nan"), "x"):
-        with pytest.raises(ValueError, match="crash_reward must be a number <= 0"):
+    for bad in (1, float("nan"), -1e9, "x"):
+        with pytest.raises(ValueError, match=r"crash_reward must be a number in \(-1e6, 0\], got "):
             get_preset("testbed", {"crash_reward": bad})
