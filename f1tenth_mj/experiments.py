@@ -459,6 +459,26 @@ def seed_table(protocol: Protocol, results: dict, simulator: str, obstacles: boo
     return rows
 
 
+def transfer_table(protocol: Protocol, results: dict) -> list[dict]:
+    """One row per reward signal and simulator it trained in: its agents' completion and lap time with obstacles
+    in each of the protocol's simulators, as mean and spread over seeds (`results[(task, trained in, raced
+    in)]`: one list of episodes per seed)."""
+    rows = []
+    for home in protocol.simulators:
+        for task in protocol.tasks:
+            row = {"Vehicle/Reward Name": tables.row_name(task), "Trained in": home}
+            for simulator in protocol.simulators:
+                summaries = [benchmark.summarize(eps) for eps in results[(task, home, simulator)]]
+                done_mean, done_std = _mean_std([100.0 * s["completion_rate"] for s in summaries])
+                time_mean, _ = _mean_std([s["mean_laptime_s"] for s in summaries])
+                row.update({f"% Complete in {simulator}": done_mean,
+                            f"Completion spread in {simulator} (%)": done_std,
+                            f"Avg. time in {simulator} (s)": time_mean})
+            row["Seeds"] = len(results[(task, home, home)])
+            rows.append(row)
+    return rows
+
+
 def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", address: str | None = None,
               fresh: bool = False) -> dict:
     """Runs the whole protocol into `out` on the engine named `engine` and returns its summary.
@@ -530,6 +550,15 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
         write_atomic(out / "transfer.md", tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
         tables.write_csv(cells, out / "transfer.csv")
         summary["transfer"] = cells
+        by_task: dict[tuple[str, str, str], list[list[benchmark.Episode]]] = {}
+        for run in trained:
+            for simulator in protocol.simulators:
+                by_task.setdefault((run.task, run.simulator, simulator), []).append(transfer[(run.key, simulator)])
+        rows = transfer_table(protocol, by_task)
+        write_atomic(out / "transfer_by_reward.md",
+                     tables.to_markdown(rows, "Sim-to-sim transfer by reward signal (Benchmark 2)"))
+        tables.write_csv(rows, out / "transfer_by_reward.csv")
+        summary["transfer_by_reward"] = rows
 
     task = best_task(summary["tables"][f"{protocol.simulators[0]}_benchmark2"], protocol.tasks)
     if task is not None:
@@ -642,6 +671,9 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         text += ["What the numbers say:", "", *_findings(rows, protocol.tasks, obstacles, paper), ""]
     if "transfer" in summary:
         text += [tables.to_markdown(summary["transfer"], "Sim-to-sim transfer (Benchmark 2)"), ""]
+        text += [tables.to_markdown(summary["transfer_by_reward"],
+                                    "Sim-to-sim transfer by reward signal (Benchmark 2, each agent in its own "
+                                    "run's settings)"), ""]
     figures = "Figures: `figures/` (training curves, trajectories with and without obstacles)"
     if "video" in summary:
         figures += "; video: `best_agent.mp4` (the agent of Benchmark 2 that completes the most laps)"

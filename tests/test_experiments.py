@@ -8,8 +8,9 @@ import shutil
 import pytest
 
 from f1tenth_mj.assets import TRACKS_DIR
+from f1tenth_mj.evaluation.benchmark import Episode
 from f1tenth_mj.experiments import (Protocol, best_task, evaluations, fastest_task, readme_tables, reproduce, run_config,
-                                  runs)
+                                  runs, transfer_table)
 from f1tenth_mj.readme import replace_block
 from f1tenth_mj.rl import checkpoint
 
@@ -306,3 +307,32 @@ def test_bad_simulator_preset_changes_are_refused_naming_them(tiny):
     changed = dataclasses.replace(protocol, simulator_preset_changes={"kinematic": {"speed_scale": 0.7}})
     with pytest.raises(ValueError, match="simulators' preset changes"):
         reproduce(changed, out, log=lambda _: None)
+
+
+def test_transfer_by_reward_signal_averages_each_reward_signals_seeds_in_every_simulator():
+    def laps(completed: int, crashed: int, lap_time: float) -> list[Episode]:
+        outcomes = ["completed"] * completed + ["crashed"] * crashed
+        return [Episode("agent", i, outcome, lap_time if outcome == "completed" else float("nan"), 10.0, 0.5, 3, 0, 0)
+                for i, outcome in enumerate(outcomes)]
+
+    protocol = tiny_protocol(tasks=("no_racing", "cth_mincurve"), seeds=(0, 1), simulators=("kinematic", "mujoco"))
+    results = {
+        ("no_racing", "kinematic", "kinematic"): [laps(4, 0, 9.0), laps(2, 2, 11.0)],
+        ("no_racing", "kinematic", "mujoco"): [laps(0, 4, 0.0), laps(0, 4, 0.0)],
+        ("cth_mincurve", "kinematic", "kinematic"): [laps(3, 1, 8.0), laps(3, 1, 8.0)],
+        ("cth_mincurve", "kinematic", "mujoco"): [laps(1, 3, 10.0), laps(3, 1, 12.0)],
+    }
+    for task in protocol.tasks:
+        results[(task, "mujoco", "mujoco")] = [laps(2, 2, 10.0), laps(2, 2, 10.0)]
+        results[(task, "mujoco", "kinematic")] = [laps(4, 0, 9.5), laps(4, 0, 9.5)]
+    rows = transfer_table(protocol, results)
+    assert [(r["Vehicle/Reward Name"], r["Trained in"]) for r in rows] == [
+        ("No Racing Reward", "kinematic"), ("CTH (min. curve line)", "kinematic"),
+        ("No Racing Reward", "mujoco"), ("CTH (min. curve line)", "mujoco")]
+    no_racing, cth = rows[0], rows[1]
+    assert (no_racing["% Complete in kinematic"], no_racing["Completion spread in kinematic (%)"]) == (75.0, 25.0)
+    assert no_racing["Avg. time in kinematic (s)"] == 10.0
+    # No lap completed in MuJoCo: no lap time to average, not a time of zero.
+    assert (no_racing["% Complete in mujoco"], no_racing["Avg. time in mujoco (s)"]) == (0.0, None)
+    assert (cth["% Complete in mujoco"], cth["Avg. time in mujoco (s)"], cth["Seeds"]) == (50.0, 11.0, 2)
+    assert rows[2]["% Complete in kinematic"] == 100.0 and rows[2]["% Complete in mujoco"] == 50.0
