@@ -49,11 +49,11 @@ def _batch(members: int, n: int = 16, seed: int = 0) -> TensorDict:
     )
 
 
-def _single_agent(optim: OptimConfig, seed: int):
+def _single_agent(optim: OptimConfig, seed: int, net: NetworkConfig = NET):
     """A single agent as the TorchRL reference builds it: make_actor/make_critic into TD3Loss."""
     torch.manual_seed(seed)
-    actor = make_actor(OBS, ACT, NET)
-    critics = [make_critic(OBS, ACT, NET) for _ in range(2)]
+    actor = make_actor(OBS, ACT, net)
+    critics = [make_critic(OBS, ACT, net) for _ in range(2)]
     loss, updater = make_loss_module(optim, actor, critics[0])
     with torch.no_grad():  # TD3Loss draws its second critic afresh; use the one the population drew
         for name, value in loss.qvalue_network_params.flatten_keys(".").items():
@@ -63,11 +63,12 @@ def _single_agent(optim: OptimConfig, seed: int):
     return loss, updater
 
 
-def test_population_update_is_the_single_agent_update():
+@pytest.mark.parametrize("net", [NET, dataclasses.replace(NET, critic_layer_norm=True)], ids=["plain", "critic_layer_norm"])
+def test_population_update_is_the_single_agent_update(net):
     """Member 1 of a population of three updates exactly as the TorchRL single agent of its seed."""
     optim = OptimConfig(policy_noise=0.0)  # target smoothing noise is drawn per call: switch it off to compare
-    population, pop_updater = make_population_loss(optim, NET, [4, 7, 9], OBS, ACT)
-    single, single_updater = _single_agent(optim, 7)
+    population, pop_updater = make_population_loss(optim, net, [4, 7, 9], OBS, ACT)
+    single, single_updater = _single_agent(optim, 7, net)
     batch = _batch(3)
     torch.testing.assert_close(population.value_loss(batch)[0][1].mean(), single.value_loss(batch[1])[0])
     torch.testing.assert_close(population.actor_loss(batch)[0][1].mean(), single.actor_loss(batch[1])[0])
@@ -93,6 +94,21 @@ def test_population_update_is_the_single_agent_update():
         together = population.actor_network(observation)["action"][1]
         alone = single.actor_network(observation[1])["action"]
     torch.testing.assert_close(together, alone, rtol=1e-4, atol=1e-5)
+
+
+def test_critic_layer_norm_normalises_the_critics_hidden_layers_and_leaves_the_actor():
+    plain, _ = make_population_loss(OptimConfig(), NET, [3], OBS, ACT)
+    normed, _ = make_population_loss(OptimConfig(), dataclasses.replace(NET, critic_layer_norm=True), [3], OBS, ACT)
+    batch = _batch(1)
+    with torch.no_grad():  # the same seed draws the same weights: the norm is all that differs
+        torch.testing.assert_close(normed.actor_network(batch.clone())["action"], plain.actor_network(batch.clone())["action"])
+        first, norm = normed.qvalue_network.module.net[0], normed.qvalue_network.module.net[1]
+        with normed.qvalue_network_params[0].to_module(normed.qvalue_network):  # the first of the twin critics
+            features = norm(first(torch.cat([batch["action"], batch["observation"]], dim=-1)))
+    torch.testing.assert_close(features.mean(-1), torch.zeros(1, 16), atol=1e-5, rtol=0)
+    torch.testing.assert_close(features.var(-1, unbiased=False), torch.ones(1, 16), atol=1e-3, rtol=0)
+    q_plain, q_normed = plain.value_loss(batch)[0], normed.value_loss(batch)[0]
+    assert not torch.allclose(q_plain, q_normed)
 
 
 def test_members_start_as_their_seeds_alone():

@@ -202,7 +202,9 @@ def _load_for_acting(path: Path, expected_meta: Mapping[str, Any] | None) -> tup
     torch.set_num_threads(1)
     state = load_checkpoint(path, expected_meta)
     meta = state["meta"]
-    return state, meta, NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"])
+    # Checkpoints written before the option existed have critics without layer norm.
+    return state, meta, NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"],
+                                      critic_layer_norm=meta.get("critic_layer_norm", False))
 
 
 class CriticPolicy:

@@ -111,6 +111,9 @@ class NetworkConfig:
     """Units of each hidden layer."""
     activation: str = "relu"
     """Hidden activation: relu, tanh or leaky_relu."""
+    critic_layer_norm: bool = False
+    """Normalise each hidden layer of the critics before its activation (LayerNorm without a learned scale or
+    shift); the actors are unchanged."""
     init_from: str = ""
     """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) a new run starts from instead of
     freshly drawn ones (a population folder: each member its own task and seed's run there); "" for none."""

@@ -41,15 +41,25 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-class EnsembleMLP(nn.Sequential):
-    """The MLP of `torchrl.modules.MLP` (hidden activations, linear output) for every member at once."""
+class LayerNorm(nn.Module):
+    """nn.LayerNorm over the features without a learned scale or shift: each member's rows normalised alone."""
 
-    def __init__(self, members: int, in_features: int, out_features: int, cfg: NetworkConfig):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.layer_norm(x, x.shape[-1:])
+
+
+class EnsembleMLP(nn.Sequential):
+    """The MLP of `torchrl.modules.MLP` (hidden layers normalised if `layer_norm`, then activated; linear output)
+    for every member at once."""
+
+    def __init__(self, members: int, in_features: int, out_features: int, cfg: NetworkConfig,
+                 layer_norm: bool = False):
         sizes = [in_features, *cfg.hidden_sizes, out_features]
         layers: list[nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(EnsembleLinear(members, a, b))
             if i < len(sizes) - 2:
+                layers.extend([LayerNorm()] if layer_norm else [])
                 layers.append(ACTIVATION_CLASSES[cfg.activation]())
         super().__init__(*layers)
 
@@ -76,7 +86,7 @@ def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: Netw
 
 def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictModule:
     """The Q networks of a population: EnsembleMLP on (action, observation) into "state_action_value"."""
-    net = _ConcatInputs(EnsembleMLP(members, obs_dim + action_dim, 1, cfg))
+    net = _ConcatInputs(EnsembleMLP(members, obs_dim + action_dim, 1, cfg, layer_norm=cfg.critic_layer_norm))
     return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
 
 

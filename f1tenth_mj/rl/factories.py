@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+from torch import nn
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Bounded
 from torchrl.envs import (
@@ -113,11 +114,14 @@ def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictS
 
 def make_critic(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> ValueOperator:
     """One Q network: MLP on (action, observation) into "state_action_value"."""
+    norm = dict(norm_class=nn.LayerNorm,
+                norm_kwargs=[dict(normalized_shape=n, elementwise_affine=False) for n in cfg.hidden_sizes])
     net = MLP(
         in_features=obs_dim + action_dim,
         out_features=1,
         num_cells=list(cfg.hidden_sizes),
         activation_class=ACTIVATION_CLASSES[cfg.activation],
+        **(norm if cfg.critic_layer_norm else {}),
     )
     return ValueOperator(net, in_keys=["action", "observation"])
 

@@ -72,6 +72,7 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
         "action_dim": action_dim,
         "hidden_sizes": list(config.network.hidden_sizes),
         "activation": config.network.activation,
+        "critic_layer_norm": config.network.critic_layer_norm,
     }
 
 
