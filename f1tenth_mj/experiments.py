@@ -682,7 +682,8 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
 
 
 def readme_tables(summary: dict, out: Path, readme: Path) -> str:
-    """The protocol's benchmark tables with the paper's numbers beside them, for the Markdown file `readme`."""
+    """The protocol's benchmark tables with the paper's numbers beside them, and its transfer by reward signal when
+    it has one, for the Markdown file `readme`."""
     protocol = stored_protocol(Path(out))
     results_readme_path = os.path.relpath(Path(out).resolve() / "README.md", Path(readme).resolve().parent)
     text = [f"Made by `scripts/reproduce.py` ({results_readme_path} says how, and what agrees with the paper), "
@@ -694,4 +695,7 @@ def readme_tables(summary: dict, out: Path, readme: Path) -> str:
         obstacles = bench == "benchmark2"
         title = f"{'Benchmark 2: random obstacles' if obstacles else 'Benchmark 1: no obstacles'}, {simulator} simulator"
         text += ["", tables.to_markdown(rows, title)]
+    if "transfer_by_reward" in summary:
+        text += ["", tables.to_markdown(summary["transfer_by_reward"], "Sim-to-sim transfer by reward signal "
+                                        "(Benchmark 2; an agent keeps its own run's settings in the other simulator)")]
     return "\n".join(text)

@@ -61,7 +61,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--simulator-preset-changes", type=cli_errors.json_object, metavar="JSON",
                         help="changes to the preset for one simulator's runs and baselines, on top of "
                              "--preset-changes, by simulator (e.g. '{\"mujoco\": {\"speed_scale\": 0.7}}')")
-    parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's results block")
+    parser.add_argument("--readme", type=Path, help="also write the result tables into this Markdown file's --block")
+    parser.add_argument("--block", default="results",
+                        help="name of the --readme block to fill, <!-- NAME:begin --> ... <!-- NAME:end --> (default results)")
     add_config_flags(parser, exclude=PROTOCOL_SETTINGS)
     args = parser.parse_args(argv)
     if args.track is None and not args.quick:
@@ -74,7 +76,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.protocol = protocol_from_flags(args)
         check_protocol(args.protocol)
         if args.readme:
-            check_block(args.readme, "results")
+            check_block(args.readme, args.block)
         cli_errors.check_writable(args.out)
     return args
 
@@ -96,7 +98,7 @@ def main(argv=None) -> dict:
     protocol = args.protocol
     summary = reproduce(protocol, args.out, engine=args.engine, address=args.address, fresh=args.fresh)
     if args.readme:
-        replace_block(args.readme, "results", readme_tables(summary, args.out, args.readme))
+        replace_block(args.readme, args.block, readme_tables(summary, args.out, args.readme))
     line = {"out": str(args.out), "track": protocol.track, "tables": list(summary["tables"]),
             "video": summary.get("video", {}).get("file")}
     print(json.dumps(line))

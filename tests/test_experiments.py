@@ -208,6 +208,10 @@ def test_readme_tables_name_the_results_relative_to_the_readme(tiny):
     _, out, summary = tiny
     text = readme_tables(summary, out, out.parent / "README.md")
     assert f"({out.name}/README.md says how" in text and str(out) not in text
+    assert "transfer" not in text  # one simulator: nothing to transfer to
+    rows = [{"Vehicle/Reward Name": "CTH (min. curve line)", "Trained in": "kinematic", "% Complete in kinematic": 86.5}]
+    text = readme_tables({**summary, "transfer_by_reward": rows}, out, out.parent / "README.md")
+    assert "Sim-to-sim transfer by reward signal" in text and "| CTH (min. curve line) | kinematic | 86.5 |" in text
 
 
 def test_readme_block_is_replaced_and_a_missing_block_is_an_error(tmp_path):

@@ -76,6 +76,8 @@ CASES = [
     ("reproduce", ["--quick", "--tasks", "no_such_task", "--out", "{tmp}/out"], "'no_such_task'"),
     ("reproduce", ["--quick", "--workers", "0", "--out", "{tmp}/out"], "--workers: must be >= 1"),
     ("reproduce", ["--quick", "--readme", "{garbage}", "--out", "{tmp}/out"], "no '<!-- results:begin -->'"),
+    ("reproduce", ["--quick", "--readme", "{garbage}", "--block", "testbed", "--out", "{tmp}/out"],
+     "no '<!-- testbed:begin -->'"),
 ]
 
 
