@@ -42,6 +42,9 @@ PROTOCOL_SETTINGS = ("env.task", "env.track", "env.simulator", "env.seed", "coll
                      "logging.progress_bar", "logging.checkpoint_every")
 """Training settings the protocol sets itself: each run's identity, length and checkpoints."""
 
+TRANSFER_BY_REWARD_TITLE = ("Sim-to-sim transfer by reward signal (Benchmark 2; an agent keeps its own run's "
+                            "settings in the other simulator)")
+
 EPISODES_PER_UNIT = 50
 """Episodes of one evaluation work unit (episodes are seeded by index, so any split gives the same episodes)."""
 
@@ -555,8 +558,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
             for simulator in protocol.simulators:
                 by_task.setdefault((run.task, run.simulator, simulator), []).append(transfer[(run.key, simulator)])
         rows = transfer_table(protocol, by_task)
-        write_atomic(out / "transfer_by_reward.md",
-                     tables.to_markdown(rows, "Sim-to-sim transfer by reward signal (Benchmark 2)"))
+        write_atomic(out / "transfer_by_reward.md", tables.to_markdown(rows, TRANSFER_BY_REWARD_TITLE))
         tables.write_csv(rows, out / "transfer_by_reward.csv")
         summary["transfer_by_reward"] = rows
 
@@ -671,9 +673,7 @@ def results_readme(protocol: Protocol, summary: dict) -> str:
         text += ["What the numbers say:", "", *_findings(rows, protocol.tasks, obstacles, paper), ""]
     if "transfer" in summary:
         text += [tables.to_markdown(summary["transfer"], "Sim-to-sim transfer (Benchmark 2)"), ""]
-        text += [tables.to_markdown(summary["transfer_by_reward"],
-                                    "Sim-to-sim transfer by reward signal (Benchmark 2, each agent in its own "
-                                    "run's settings)"), ""]
+        text += [tables.to_markdown(summary["transfer_by_reward"], TRANSFER_BY_REWARD_TITLE), ""]
     figures = "Figures: `figures/` (training curves, trajectories with and without obstacles)"
     if "video" in summary:
         figures += "; video: `best_agent.mp4` (the agent of Benchmark 2 that completes the most laps)"
@@ -696,6 +696,5 @@ def readme_tables(summary: dict, out: Path, readme: Path) -> str:
         title = f"{'Benchmark 2: random obstacles' if obstacles else 'Benchmark 1: no obstacles'}, {simulator} simulator"
         text += ["", tables.to_markdown(rows, title)]
     if "transfer_by_reward" in summary:
-        text += ["", tables.to_markdown(summary["transfer_by_reward"], "Sim-to-sim transfer by reward signal "
-                                        "(Benchmark 2; an agent keeps its own run's settings in the other simulator)")]
+        text += ["", tables.to_markdown(summary["transfer_by_reward"], TRANSFER_BY_REWARD_TITLE)]
     return "\n".join(text)

@@ -59,7 +59,8 @@ class EnsembleMLP(nn.Sequential):
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(EnsembleLinear(members, a, b))
             if i < len(sizes) - 2:
-                layers.extend([LayerNorm()] if layer_norm else [])
+                if layer_norm:
+                    layers.append(LayerNorm())
                 layers.append(ACTIVATION_CLASSES[cfg.activation]())
         super().__init__(*layers)
 
