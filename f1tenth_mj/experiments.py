@@ -441,14 +441,19 @@ def _mean_std(values) -> tuple[float | None, float | None]:
     return (round(float(np.mean(values)), 3), round(float(np.std(values)), 3)) if values else (None, None)
 
 
+def _over_seeds(per_seed: list[list[benchmark.Episode]]) -> tuple[tuple, tuple, list[dict]]:
+    """(mean, spread) of the lap time and of the completion (%) over seeds, and each seed's summary."""
+    summaries = [benchmark.summarize(eps) for eps in per_seed]
+    return (_mean_std([s["mean_laptime_s"] for s in summaries]),
+            _mean_std([100.0 * s["completion_rate"] for s in summaries]), summaries)
+
+
 def seed_table(protocol: Protocol, results: dict, simulator: str, obstacles: bool) -> list[dict]:
     """One row per agent of a benchmark: lap time and completion as mean and spread over seeds."""
     paper = tables.is_paper_track(protocol.track)
     rows = []
     for agent in [BASELINES[obstacles], *protocol.tasks]:
-        summaries = [benchmark.summarize(eps) for eps in results[(agent, simulator, obstacles)]]
-        time_mean, time_std = _mean_std([s["mean_laptime_s"] for s in summaries])
-        done_mean, done_std = _mean_std([100.0 * s["completion_rate"] for s in summaries])
+        (time_mean, time_std), (done_mean, done_std), summaries = _over_seeds(results[(agent, simulator, obstacles)])
         row = {
             "Vehicle/Reward Name": tables.row_name(agent),
             "Avg. time (s)": time_mean, "Time spread over seeds (s)": time_std,
@@ -462,22 +467,21 @@ def seed_table(protocol: Protocol, results: dict, simulator: str, obstacles: boo
     return rows
 
 
-def transfer_table(protocol: Protocol, results: dict) -> list[dict]:
+def transfer_table(protocol: Protocol, transfer: dict[tuple[str, str], list[benchmark.Episode]]) -> list[dict]:
     """One row per reward signal and simulator it trained in: its agents' completion and lap time with obstacles
-    in each of the protocol's simulators, as mean and spread over seeds (`results[(task, trained in, raced
-    in)]`: one list of episodes per seed)."""
+    in each of the protocol's simulators, as mean and spread over seeds (`transfer[(run key, raced in)]`: a run's
+    episodes, as transfer_matrix reads them)."""
     rows = []
     for home in protocol.simulators:
         for task in protocol.tasks:
+            keys = [run.key for run in runs(protocol) if (run.simulator, run.task) == (home, task)]
             row = {"Vehicle/Reward Name": tables.row_name(task), "Trained in": home}
             for simulator in protocol.simulators:
-                summaries = [benchmark.summarize(eps) for eps in results[(task, home, simulator)]]
-                done_mean, done_std = _mean_std([100.0 * s["completion_rate"] for s in summaries])
-                time_mean, _ = _mean_std([s["mean_laptime_s"] for s in summaries])
+                (time_mean, _), (done_mean, done_std), _ = _over_seeds([transfer[(k, simulator)] for k in keys])
                 row.update({f"% Complete in {simulator}": done_mean,
                             f"Completion spread in {simulator} (%)": done_std,
                             f"Avg. time in {simulator} (s)": time_mean})
-            row["Seeds"] = len(results[(task, home, home)])
+            row["Seeds"] = len(keys)
             rows.append(row)
     return rows
 
@@ -553,11 +557,7 @@ def reproduce(protocol: Protocol, out: Path, log=print, engine: str = "local", a
         write_atomic(out / "transfer.md", tables.to_markdown(cells, "Sim-to-sim transfer (Benchmark 2)"))
         tables.write_csv(cells, out / "transfer.csv")
         summary["transfer"] = cells
-        by_task: dict[tuple[str, str, str], list[list[benchmark.Episode]]] = {}
-        for run in trained:
-            for simulator in protocol.simulators:
-                by_task.setdefault((run.task, run.simulator, simulator), []).append(transfer[(run.key, simulator)])
-        rows = transfer_table(protocol, by_task)
+        rows = transfer_table(protocol, transfer)
         write_atomic(out / "transfer_by_reward.md", tables.to_markdown(rows, TRANSFER_BY_REWARD_TITLE))
         tables.write_csv(rows, out / "transfer_by_reward.csv")
         summary["transfer_by_reward"] = rows

@@ -320,16 +320,18 @@ def test_transfer_by_reward_signal_averages_each_reward_signals_seeds_in_every_s
                 for i, outcome in enumerate(outcomes)]
 
     protocol = tiny_protocol(tasks=("no_racing", "cth_mincurve"), seeds=(0, 1), simulators=("kinematic", "mujoco"))
-    results = {
+    per_seed = {  # (task, trained in, raced in): episodes of seed 0, of seed 1
         ("no_racing", "kinematic", "kinematic"): [laps(4, 0, 9.0), laps(2, 2, 11.0)],
         ("no_racing", "kinematic", "mujoco"): [laps(0, 4, 0.0), laps(0, 4, 0.0)],
         ("cth_mincurve", "kinematic", "kinematic"): [laps(3, 1, 8.0), laps(3, 1, 8.0)],
         ("cth_mincurve", "kinematic", "mujoco"): [laps(1, 3, 10.0), laps(3, 1, 12.0)],
     }
     for task in protocol.tasks:
-        results[(task, "mujoco", "mujoco")] = [laps(2, 2, 10.0), laps(2, 2, 10.0)]
-        results[(task, "mujoco", "kinematic")] = [laps(4, 0, 9.5), laps(4, 0, 9.5)]
-    rows = transfer_table(protocol, results)
+        per_seed[(task, "mujoco", "mujoco")] = [laps(2, 2, 10.0), laps(2, 2, 10.0)]
+        per_seed[(task, "mujoco", "kinematic")] = [laps(4, 0, 9.5), laps(4, 0, 9.5)]
+    transfer = {(run.key, raced): per_seed[(run.task, run.simulator, raced)][run.seed]
+                for run in runs(protocol) for raced in protocol.simulators}
+    rows = transfer_table(protocol, transfer)
     assert [(r["Vehicle/Reward Name"], r["Trained in"]) for r in rows] == [
         ("No Racing Reward", "kinematic"), ("CTH (min. curve line)", "kinematic"),
         ("No Racing Reward", "mujoco"), ("CTH (min. curve line)", "mujoco")]

@@ -41,13 +41,6 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-class LayerNorm(nn.Module):
-    """nn.LayerNorm over the features without a learned scale or shift: each member's rows normalised alone."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return nn.functional.layer_norm(x, x.shape[-1:])
-
-
 class EnsembleMLP(nn.Sequential):
     """The MLP of `torchrl.modules.MLP` (hidden layers normalised if `layer_norm`, then activated; linear output)
     for every member at once."""
@@ -59,8 +52,8 @@ class EnsembleMLP(nn.Sequential):
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(EnsembleLinear(members, a, b))
             if i < len(sizes) - 2:
-                if layer_norm:
-                    layers.append(LayerNorm())
+                if layer_norm:  # over the last axis: each member's rows normalised alone
+                    layers.append(nn.LayerNorm(b, elementwise_affine=False))
                 layers.append(ACTIVATION_CLASSES[cfg.activation]())
         super().__init__(*layers)
 

@@ -114,14 +114,16 @@ def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictS
 
 def make_critic(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> ValueOperator:
     """One Q network: MLP on (action, observation) into "state_action_value"."""
-    norm = dict(norm_class=nn.LayerNorm,
-                norm_kwargs=[dict(normalized_shape=n, elementwise_affine=False) for n in cfg.hidden_sizes])
+    norm = {}
+    if cfg.critic_layer_norm:
+        norm = dict(norm_class=nn.LayerNorm,
+                    norm_kwargs=[dict(normalized_shape=n, elementwise_affine=False) for n in cfg.hidden_sizes])
     net = MLP(
         in_features=obs_dim + action_dim,
         out_features=1,
         num_cells=list(cfg.hidden_sizes),
         activation_class=ACTIVATION_CLASSES[cfg.activation],
-        **(norm if cfg.critic_layer_norm else {}),
+        **norm,
     )
     return ValueOperator(net, in_keys=["action", "observation"])
 
