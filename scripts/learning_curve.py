@@ -34,6 +34,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="Folder of learning_curves.csv and learning_curves.png.")
     parser.add_argument("--laps", type=positive_int, default=200, help="Laps with obstacles per checkpoint.")
     parser.add_argument("--every", type=positive_int, default=10_000, help="Evaluate checkpoints on this grid of steps.")
+    parser.add_argument("--up-to", type=positive_int, default=None, metavar="STEP",
+                        help="Only checkpoints at or below this step (default: all).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the laps' obstacles.")
     parser.add_argument("--workers", type=positive_int, default=2, help="Worker processes.")
     parser.add_argument("--readme", type=Path, default=None, help="Also write final.md into this Markdown file's block.")
@@ -59,7 +61,8 @@ def main() -> None:
         runs = sorted({run for folder in args.runs for run in find_runs(folder)})
     except ValueError as error:
         sys.exit(f"error: {error}")
-    rows = evaluate_curves(runs, args.out, args.laps, args.every, args.seed, args.workers)
+    rows = evaluate_curves(runs, args.out, args.laps, args.every, args.seed, args.workers, args.up_to)
+    rows = [r for r in rows if args.up_to is None or int(r["step"]) <= args.up_to]
     plot_curves(rows, args.out / "learning_curves.png")
     table = final_table(rows)
     (args.out / "final.md").write_text(table)

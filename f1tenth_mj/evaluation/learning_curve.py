@@ -47,11 +47,11 @@ def find_runs(folder: Path) -> list[Path]:
     return runs
 
 
-def checkpoint_steps(run: Path, every: int) -> list[int]:
-    """The run's checkpoint steps on the grid of `every` steps, and its last one."""
+def checkpoint_steps(run: Path, every: int, up_to: int | None = None) -> list[int]:
+    """The run's checkpoint steps on the grid of `every` steps, and its last one (of those at or below `up_to`)."""
     from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
 
-    steps = checkpoint.checkpoint_steps(run)
+    steps = [s for s in checkpoint.checkpoint_steps(run) if up_to is None or s <= up_to]
     return [s for s in steps if s % every == 0 or s == steps[-1]]
 
 
@@ -74,9 +74,10 @@ def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
     }  # fmt: skip
 
 
-def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed: int = 0, workers: int = 2) -> list[dict[str, str]]:
-    """Evaluate every checkpoint step of `runs` not yet in OUT/learning_curves.csv (appending each row as it
-    finishes); returns all rows."""
+def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed: int = 0, workers: int = 2,
+                    up_to: int | None = None) -> list[dict[str, str]]:
+    """Evaluate every checkpoint step of `runs` (at or below `up_to`) not yet in OUT/learning_curves.csv
+    (appending each row as it finishes); returns all rows."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "learning_curves.csv"
@@ -84,7 +85,7 @@ def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed
     done = {(r["run"], int(r["step"])) for r in rows}
     if not path.is_file():
         path.write_text(",".join(FIELDS) + "\n")
-    todo = [(run, step) for run in runs for step in checkpoint_steps(run, every) if (str(run), step) not in done]
+    todo = [(run, step) for run in runs for step in checkpoint_steps(run, every, up_to) if (str(run), step) not in done]
     with worker_pool(workers, "forkserver") as pool:
         futures = [pool.submit(evaluate_checkpoint, run, step, laps, seed) for run, step in todo]
         for future in concurrent.futures.as_completed(futures):
