@@ -4,7 +4,8 @@ an upper bound on any agent's completion with obstacles. One JSON line per beam 
 --agent RUN_DIR[:STEP] judges that run's own task (track, preset, beams) instead, and races the checkpoint (default
 its last) over --laps laps of it, counting how they end: a lap, a crash into a square the racing line runs
 through (one to swerve round), into a square beside the line, into a wall; and how many of the square crashes
-came passing the square on its side with less room (square_narrower_side).
+came passing the square on its side with less room (square_narrower_side); of the wall crashes, how many came
+while passing a square (wall_passing_square), and how many of those on its narrower side (wall_narrower_side).
 
     python scripts/avoidability.py --track ../shared/maps/porto/porto.yaml [--episodes 1000] [--num-beams 10 20]
     python scripts/avoidability.py --agent results/ablation/runs/ou03/cth_mincurve/seed_0 --laps 200

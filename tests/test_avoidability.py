@@ -8,7 +8,8 @@ import pytest
 
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation import benchmark
-from f1tenth_mj.evaluation.avoidability import CRASH_CAUSES, Sight, clearing_shift, crash_causes, side_gaps, swerve_travel
+from f1tenth_mj.evaluation.avoidability import (CRASH_CAUSES, Sight, clearing_shift, crash_causes, side_gaps,
+                                                square_alongside, swerve_travel)
 from f1tenth_mj.sim.base import SimConfig
 from f1tenth_mj.vehicle import VehicleParams
 
@@ -58,8 +59,10 @@ def test_pure_pursuit_alone_crashes_into_squares_on_its_line_and_never_into_a_wa
     evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", "kinematic", True, 3))
     endings = crash_causes(evaluator, 20)
     narrower = endings.pop("square_narrower_side")
+    passing, wall_narrower = endings.pop("wall_passing_square"), endings.pop("wall_narrower_side")
     assert sum(endings.values()) == 20 and set(endings) == set(CRASH_CAUSES)
     assert 0 <= narrower <= endings["square_on_line"] + endings["square_off_line"]
+    assert passing == wall_narrower == 0
     # Steering nowhere but along the racing line (cutting it by a few cm in bends), it meets the squares the
     # line runs through, and never a wall.
     assert endings["wall"] == 0 and endings["square_on_line"] >= 4 * max(endings["square_off_line"], 1)
@@ -76,3 +79,18 @@ def test_the_gaps_beside_a_square_are_measured_on_the_side_of_the_car_first():
     car_left, car_right = point + (0.2 + 0.5) * normal, point - 0.5 * normal
     assert side_gaps(course, square, 0.6, car_left) == pytest.approx((left, right), abs=0.02)
     assert side_gaps(course, square, 0.6, car_right) == pytest.approx((right, left), abs=0.02)
+
+
+def test_a_square_is_alongside_from_just_behind_the_car_to_a_little_ahead_of_it_across_the_start():
+    centre = load_course("oval_small").track.centerline
+    assert centre.length > 20.0
+
+    def at(s):
+        return np.r_[centre.point_at(s % centre.length), 0.0]
+
+    car = at(10.0)[:2]
+    assert square_alongside(centre, car, [at(16.0), at(11.0), at(10.2)]) == 2  # the nearest of two alongside
+    assert square_alongside(centre, car, [at(9.7)]) == 0  # beside the car's tail
+    assert square_alongside(centre, car, [at(12.0), at(9.0)]) is None  # too far ahead, already passed
+    assert square_alongside(centre, at(-0.5)[:2], [at(0.5)]) == 0  # across the start line
+    assert square_alongside(centre, car, []) is None

@@ -163,28 +163,51 @@ def side_gaps(course, square: np.ndarray, size: float, point: np.ndarray) -> tup
     return (left, right) if on_left else (right, left)
 
 
+ALONGSIDE = (-0.5, 1.5)
+"""Where (m along the center line, ahead of the car's centre) a square's centre lies when the car is passing it:
+from the car's nose reaching its near face to its tail leaving it."""
+
+
+def square_alongside(line, point, squares, window: tuple[float, float] = ALONGSIDE) -> int | None:
+    """The index of the square (rows x, y, ...) whose centre lies within `window` (m along the closed `line`, ahead
+    of `point`'s arc length, across the start too) nearest `point` along it; None when none does."""
+    if len(squares) == 0:
+        return None
+    squares = np.asarray(squares)
+    ahead = np.asarray(line.project(squares[:, :2]).s) - float(line.project(np.asarray(point, float)[:2]).s)
+    ahead = (ahead + line.length / 2) % line.length - line.length / 2
+    inside = np.flatnonzero((ahead >= window[0]) & (ahead <= window[1]))
+    return int(inside[np.argmin(np.abs(ahead[inside]))]) if len(inside) else None
+
+
 def crash_causes(evaluator, laps: int) -> dict[str, int]:
     """How the episodes 0..laps-1 of a benchmark evaluation with obstacles (`benchmark.Evaluator`) end
-    (CRASH_CAUSES), and `square_narrower_side`: of the crashes into squares, those where the car was passing the
-    square on its side with less room (the wrong side to choose). A crash is the nearest square's when the car's
-    centre is within the square's half diagonal and the car's half length of it, else the wall's."""
+    (CRASH_CAUSES); `square_narrower_side`: of the crashes into squares, those where the car was passing the
+    square on its side with less room (the wrong side to choose); `wall_passing_square`: of the crashes into walls,
+    those while passing a square (`square_alongside`), and `wall_narrower_side` of them on its narrower side. A
+    crash is the nearest square's when the car's centre is within the square's half diagonal and the car's half
+    length of it, else the wall's."""
     task, course = evaluator.env.task, evaluator.course
     size, params = evaluator.config.obstacle_size, evaluator.params
     reach = size / math.sqrt(2) + params.length / 2
-    counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side"), 0)
+    counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side", "wall_passing_square", "wall_narrower_side"), 0)
     for index in range(laps):
         episode = evaluator.episode(index)
         cause = episode.outcome
         if cause == "crashed":
             squares = np.asarray(task.obstacle_positions).reshape(-1, 3)
+            car = np.array([episode.x, episode.y])
             distances = np.hypot(squares[:, 0] - episode.x, squares[:, 1] - episode.y)
             near = int(np.argmin(distances)) if len(squares) else None
             if near is None or distances[near] > reach:
                 cause = "wall"
+                near = square_alongside(course.track.centerline, car, squares)
+                counts["wall_passing_square"] += int(near is not None)
             else:
                 on_line = clearing_shift(course, squares[near], size, params.width) > 0
                 cause = "square_on_line" if on_line else "square_off_line"
-                mine, other = side_gaps(course, squares[near], size, np.array([episode.x, episode.y]))
-                counts["square_narrower_side"] += int(mine < other)
+            if near is not None:
+                mine, other = side_gaps(course, squares[near], size, car)
+                counts["square_narrower_side" if cause != "wall" else "wall_narrower_side"] += int(mine < other)
         counts[cause] += 1
     return counts
