@@ -62,7 +62,6 @@ def main() -> None:
     except ValueError as error:
         sys.exit(f"error: {error}")
     rows = evaluate_curves(runs, args.out, args.laps, args.every, args.seed, args.workers, args.up_to)
-    rows = [r for r in rows if args.up_to is None or int(r["step"]) <= args.up_to]
     plot_curves(rows, args.out / "learning_curves.png")
     table = final_table(rows)
     (args.out / "final.md").write_text(table)

@@ -32,6 +32,7 @@ def test_checkpoints_are_raced_once_and_tabled_per_variant(tmp_path):
     assert "| variant | cth_mincurve | 60 | 2 | 2 |" in table
     early = evaluate_curves(runs, tmp_path / "early", laps=2, every=30, workers=1, up_to=45)
     assert sorted((r["run"], int(r["step"])) for r in early) == sorted((str(r), 30) for r in runs)
+    assert len(evaluate_curves(runs, out, laps=2, every=30, workers=1, up_to=45)) == 2  # the 60-step rows kept out
     plot_curves(again, out / "curves.png")
     assert (out / "curves.png").stat().st_size > 0
 

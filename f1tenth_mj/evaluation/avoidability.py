@@ -25,6 +25,7 @@ import numpy as np
 
 import tasks
 from f1tenth_mj.sim.kinematic import BatchedKinematic, kinematic_step
+from f1tenth_mj.sim.laps import arc_step
 from f1tenth_mj.vehicle import VehicleParams
 
 SPACING = 0.05
@@ -174,8 +175,8 @@ def square_alongside(line, point, squares, window: tuple[float, float] = ALONGSI
     if len(squares) == 0:
         return None
     squares = np.asarray(squares)
-    ahead = np.asarray(line.project(squares[:, :2]).s) - float(line.project(np.asarray(point, float)[:2]).s)
-    ahead = (ahead + line.length / 2) % line.length - line.length / 2
+    ahead = arc_step(float(line.project(np.asarray(point, float)[:2]).s), np.asarray(line.project(squares[:, :2]).s),
+                     line.length)
     inside = np.flatnonzero((ahead >= window[0]) & (ahead <= window[1]))
     return int(inside[np.argmin(np.abs(ahead[inside]))]) if len(inside) else None
 

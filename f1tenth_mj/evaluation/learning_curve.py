@@ -77,7 +77,7 @@ def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
 def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed: int = 0, workers: int = 2,
                     up_to: int | None = None) -> list[dict[str, str]]:
     """Evaluate every checkpoint step of `runs` (at or below `up_to`) not yet in OUT/learning_curves.csv
-    (appending each row as it finishes); returns all rows."""
+    (appending each row as it finishes); returns all its rows at or below `up_to`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "learning_curves.csv"
@@ -93,7 +93,7 @@ def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed
             with path.open("a", newline="") as f:
                 csv.DictWriter(f, FIELDS).writerow(row)
             rows.append({k: str(v) for k, v in row.items()})
-    return rows
+    return [r for r in rows if up_to is None or int(r["step"]) <= up_to]
 
 
 def variant_of(run: str) -> str:
