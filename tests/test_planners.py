@@ -163,3 +163,29 @@ def test_unknown_speed_rules_and_bad_planner_settings_are_refused():
         _modification_planner("fast")
     with pytest.raises(ValueError, match="f_s must be positive"):
         _modification_planner("steering", f_s=0.0)
+
+
+def test_the_mirror_layout_gives_the_policy_vector_of_the_mirrored_world(tmp_path):
+    """A car on a random grid, and the same car on the grid flipped top to bottom (its pose, steering and
+    the square beside it mirrored): mirror_layout turns the first car's network input into the second's."""
+    from f1tenth_mj.maps import save_map
+    from f1tenth_mj.planners.modification import mirror_layout
+    from f1tenth_mj.sim.grid_sensors import GridSensor
+
+    free = np.random.default_rng(0).random((80, 80)) > 0.03
+    height = 80 * 0.05
+    config = SimConfig(num_beams=60, max_range=3.0)
+    vectors = []
+    for grid, pose, square, sign in (
+        (free, (1.93, 1.37, 0.4), (2.6, 1.9, 0.3), 1.0),
+        (free[::-1], (1.93, height - 1.37, -0.4), (2.6, height - 1.9, -0.3), -1.0),
+    ):
+        sensor = GridSensor(save_map(tmp_path / f"grid{sign:+.0f}.yaml", grid, 0.05), clearance=0.0, obstacle_size=0.5)
+        sensor.set_obstacles([square])
+        ranges = sensor.march([pose], config.beam_angles, config.max_range, 60)[0] / config.max_range
+        vectors.append(np.concatenate([[0.5, sign * 0.3, 0.6, sign * -0.2], ranges]).astype(np.float32))
+    assert not np.allclose(vectors[0][4:], vectors[0][:3:-1])  # the scene is not symmetric itself
+    order, signs = mirror_layout(len(vectors[0]))
+    np.testing.assert_array_equal(vectors[0][order] * signs, vectors[1])
+    with pytest.raises(ValueError, match="got 4 entries"):
+        mirror_layout(4)

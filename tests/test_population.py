@@ -21,9 +21,9 @@ from f1tenth_mj.rl.factories import (
     make_population_env,
     make_population_loss,
 )
-from f1tenth_mj.planners.modification import policy_vector
+from f1tenth_mj.planners.modification import mirror_layout, policy_vector
 from f1tenth_mj.envs import reseed
-from f1tenth_mj.rl.replay import PRIORITY_EPS, PopulationReplay
+from f1tenth_mj.rl.replay import PRIORITY_EPS, PopulationReplay, mirror_transitions
 from f1tenth_mj.rl.train import check_population, td3_update, train_population
 
 OBS, ACT = 14, 1
@@ -224,6 +224,26 @@ def test_replay_keeps_members_apart_and_round_trips():
     torch.testing.assert_close(copy.sample(50)["x"], buffer.sample(50)["x"])
     with pytest.raises(ValueError, match="every member needs a stored transition"):
         PopulationReplay(2, 5, 0).sample(3)
+
+
+def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
+    order, signs = mirror_layout(6)  # speed, steering, pp_speed, pp_steering, two ranges
+    observation = torch.tensor([0.5, 0.2, 0.6, -0.1, 0.3, 0.9]).expand(2, 400, 6)
+    batch = TensorDict({"observation": observation.clone(), "action": torch.full((2, 400, 1), 0.25),
+                        "next": {"observation": (observation + 0.01).clone(), "reward": torch.ones(2, 400, 1)}},
+                       batch_size=[2, 400])
+    mirrored = mirror_transitions(batch.clone(), 0.5, order, signs, torch.Generator().manual_seed(0))
+    flipped = mirrored["action"][..., 0] < 0
+    assert 0.4 < flipped.float().mean() < 0.6
+    torch.testing.assert_close(mirrored["observation"][flipped], torch.tensor([0.5, -0.2, 0.6, 0.1, 0.9, 0.3]).expand(int(flipped.sum()), 6))
+    torch.testing.assert_close(mirrored["next", "observation"][flipped][:, [1, 4]], torch.tensor([-0.21, 0.91]).expand(int(flipped.sum()), 2))
+    torch.testing.assert_close(mirrored["observation"][~flipped], observation[~flipped])
+    torch.testing.assert_close(mirrored["next", "reward"], batch["next", "reward"])
+    assert mirror_transitions(batch.clone(), 0.0, order, signs, torch.Generator())["action"].eq(0.25).all()
+    with pytest.raises(ValueError, match="share must be in"):
+        mirror_transitions(batch, 1.5, order, signs, torch.Generator())
+    with pytest.raises(ValueError, match="mirror_share must be in"):
+        TrainConfig(optim=OptimConfig(mirror_share=-0.1))
 
 
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():

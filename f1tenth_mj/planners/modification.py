@@ -19,6 +19,20 @@ def policy_vector(observation) -> np.ndarray:
     """The network input of a task observation: POLICY_KEYS concatenated, float32."""
     return np.concatenate([np.asarray(observation[key], np.float32).ravel() for key in POLICY_KEYS])
 
+
+def mirror_layout(obs_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """The index order and signs that turn a policy vector of obs_dim entries into the same state in the track's
+    left-right mirror image: the steering angles change sign and the beams, spaced symmetrically about the
+    heading (SimConfig.beam_angles), reverse."""
+    scalars = len(POLICY_KEYS) - 1
+    if obs_dim <= scalars:
+        raise ValueError(f"a policy vector holds {scalars} scalars and at least one range, got {obs_dim} entries")
+    order = np.concatenate([np.arange(scalars), np.arange(obs_dim - 1, scalars - 1, -1)])
+    signs = np.ones(obs_dim, np.float32)
+    signs[[POLICY_KEYS.index("steering"), POLICY_KEYS.index("pp_steering")]] = -1.0
+    return order, signs
+
+
 SPEED_RULES = ("raceline", "steering", "lateral_accel")
 """How the planner sets the speed reference: the path follower's (racing-line) speed, from the modified steering,
 or the path follower's speed capped in turns sharper than its own."""

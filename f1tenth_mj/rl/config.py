@@ -159,6 +159,9 @@ class OptimConfig:
     """Prioritized replay's exponent: transitions drawn in proportion to |TD error|**alpha (0: uniformly, TD3's)."""
     priority_beta: float = 0.4
     """Prioritized replay's importance-sampling exponent at the first step, raised linearly to 1 by collector.steps."""
+    mirror_share: float = 0.0
+    """Share of each mini-batch replaced by its left-right mirror image (the same steps on the mirrored track,
+    steering negated): data augmentation that trains passing on both sides (0: none, TD3's)."""
 
 
 @dataclasses.dataclass
@@ -221,7 +224,7 @@ class TrainConfig:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:
             raise ValueError(f"optim.exploration_final must be >= 0, got {self.optim.exploration_final}")
-        for name in ("priority_alpha", "priority_beta"):
+        for name in ("priority_alpha", "priority_beta", "mirror_share"):
             if not 0 <= getattr(self.optim, name) <= 1:
                 raise ValueError(f"optim.{name} must be in [0, 1], got {getattr(self.optim, name)}")
         if self.optim.exploration_noise < 0:

@@ -165,3 +165,22 @@ class PopulationReplay:
     def set_generator_state(self, state: torch.Tensor) -> None:
         """Restore the sampling generator."""
         self.generator.set_state(state)
+
+
+def mirror_transitions(batch: TensorDictBase, share: float, order, signs, generator: torch.Generator) -> TensorDictBase:
+    """batch (members, batch) with a share of its transitions, drawn with generator, replaced by their left-right
+    mirror images: both observations as `planners.modification.mirror_layout` gives order and signs, the steering
+    correction negated, rewards and end flags kept (every reward signal reads distances, speeds and headings whose
+    size the mirror keeps). The mirrored car drives the mirrored track, so every passing manoeuvre the agents
+    meet on one side also trains them on the other."""
+    if not 0 <= share <= 1:
+        raise ValueError(f"share must be in [0, 1], got {share}")
+    flip = torch.rand(batch.batch_size, generator=generator) < share
+    if not bool(flip.any()):
+        return batch
+    order, signs = torch.as_tensor(order), torch.as_tensor(signs)
+    for key in ("observation", ("next", "observation")):
+        observation = batch[key]
+        batch[key] = torch.where(flip[..., None], observation[..., order] * signs, observation)
+    batch["action"] = torch.where(flip[..., None], -batch["action"], batch["action"])
+    return batch

@@ -51,7 +51,8 @@ from f1tenth_mj.rl.factories import (
 )
 from f1tenth_mj.rl.loggers import log_episode, log_losses, make_logger
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
-from f1tenth_mj.rl.replay import PopulationReplay
+from f1tenth_mj.planners.modification import mirror_layout
+from f1tenth_mj.rl.replay import PopulationReplay, mirror_transitions
 
 log = logging.getLogger(__name__)
 
@@ -190,6 +191,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
 
     env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
     obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    mirror = mirror_layout(obs_dim)
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
@@ -309,6 +311,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             for _ in range(shared.optim.updates_per_step):
                 counters["updates"] += 1
                 batch = buffer.sample(shared.optim.batch_size, shared.optim.n_step, shared.optim.gamma, beta)
+                if shared.optim.mirror_share:
+                    batch = mirror_transitions(batch, shared.optim.mirror_share, *mirror, buffer.generator)
                 try:
                     critic_loss, actor_loss, td_error = td3_update(
                         batch, loss, critic_optim, actor_optim, target_updater,
