@@ -17,6 +17,8 @@ import dataclasses
 
 import numpy as np
 
+from f1tenth_mj.sim.laps import arc_step
+
 BETA_DISTANCE = 0.5
 """Total extra reward for driving a whole lap with the distance reward (paper, Table of hyper-parameters)."""
 BETA_HEADING = 0.04
@@ -60,8 +62,7 @@ class RewardStep:
 
 def progress(step: RewardStep) -> float:
     """Signed arc length gained along the reference line, across the start line too (m)."""
-    ds = step.s_after - step.s_before
-    return float((ds + step.line_length / 2) % step.line_length - step.line_length / 2)
+    return float(arc_step(step.s_before, step.s_after, step.line_length))
 
 
 def no_racing(step: RewardStep) -> float:

@@ -151,7 +151,7 @@ def test_speed_rule_and_start_options_reach_the_task_and_bad_values_are_refused(
 
 @pytest.mark.parametrize("simulator", tasks.SIMULATORS)
 def test_random_starts_lie_on_the_center_line_at_rest_and_obstacles_stay_clear_of_them(simulator):
-    from f1tenth_mj.sim.obstacles import _wrapped
+    from f1tenth_mj.sim.laps import arc_step
 
     env = tasks.load("cth_mincurve", track=TRACK, simulator=simulator, seed=5, start="random")
     line = env.task.course.track.centerline
@@ -166,8 +166,8 @@ def test_random_starts_lie_on_the_center_line_at_rest_and_obstacles_stay_clear_o
         obstacle_s = line.project(env.task.obstacle_positions[:, :2]).s
         assert len(obstacle_s) >= 3
         # Clear of the start: nothing within the sampler's 3 m ahead or 1 m behind (plus half a square).
-        assert np.all((_wrapped(obstacle_s - projection.s, line.length) > 3.0) |
-                      (_wrapped(obstacle_s - projection.s, line.length) < -1.0))
+        assert np.all((arc_step(projection.s, obstacle_s, line.length) > 3.0) |
+                      (arc_step(projection.s, obstacle_s, line.length) < -1.0))
         starts.append(projection.s)
     assert np.ptp(starts) > line.length / 4  # spread around the lap
     # The default still starts every episode on the start line.

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from f1tenth_mj.sim.laps import arc_step
 from f1tenth_mj.vehicle import VehicleParams
 
 _CAR = VehicleParams()
@@ -134,7 +135,7 @@ class _Layout:
         # Inside the narrowest width under the square's length, on each side.
         w_left, w_right = (w.min(axis=1) for w in track.width_at(s[:, None] + np.linspace(-half, half, 7)))
         low, high = -w_right + half + margin, w_left - half - margin
-        from_start = _wrapped(s - start_s, length)
+        from_start = arc_step(start_s, s, length)
         clear = ~((-behind - half < from_start) & (from_start < ahead + half))
         # Alone, a square leaves min_gap on its left or on its right.
         left_gap, right_gap = widths[:, 0] - half - min_gap, -widths[:, 1] + half + min_gap
@@ -158,7 +159,7 @@ class _Layout:
         and their `own_gaps`."""
         if not self.alone[i] or not len(placed):
             return self.alone[i]
-        ds = np.abs(_wrapped(placed[:, 0] - float(self.s[i]), self.track.length))
+        ds = np.abs(arc_step(float(self.s[i]), placed[:, 0], self.track.length))
         return self._feasible_apart(i, ds.tolist(), placed[:, 1].tolist(), own_gaps)
 
     def _feasible_apart(self, i: int, ds: list[float], offsets: list[float], own_gaps) -> list[tuple[float, float]]:
@@ -185,7 +186,7 @@ class _Layout:
         """For each square placed (K, 4), the offsets at its s at which one more square leaves the squares near it
         their gap (the same for every s the new square is tried at)."""
         length = self.track.length
-        return [self.gap_keeping(placed[np.abs(_wrapped(placed[:, 0] - s_j, length)) < self.reach, 1], w_left, w_right)
+        return [self.gap_keeping(placed[np.abs(arc_step(s_j, placed[:, 0], length)) < self.reach, 1], w_left, w_right)
                 for s_j, _, w_left, w_right in placed]
 
     def placed(self, squares) -> np.ndarray:
@@ -204,9 +205,9 @@ class _Layout:
                 # A new square changes the offsets feasible within two reaches of it (its neighbours' gaps).
                 placed = self.placed(squares)
                 own_gaps, offsets = self.own_gaps(placed), placed[:, 1].tolist()
-                near = np.abs(_wrapped(self.s - squares[-1][0], self.track.length)) < 2 * self.reach
+                near = np.abs(arc_step(squares[-1][0], self.s, self.track.length)) < 2 * self.reach
                 changed = np.flatnonzero(near & (room > 0))
-                apart = np.abs(_wrapped(placed[:, 0][None, :] - self.s[changed][:, None], self.track.length)).tolist()
+                apart = np.abs(arc_step(self.s[changed][:, None], placed[:, 0][None, :], self.track.length)).tolist()
                 for i, ds in zip(changed, apart):
                     options[i] = self._feasible_apart(i, ds, offsets, own_gaps)
                     room[i] = sum(hi - lo for lo, hi in options[i])
@@ -272,13 +273,13 @@ def _normals_at(line, s: np.ndarray) -> np.ndarray:
 def _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, margin, start_s=0.0) -> bool:
     """Whether a square at (s, offset) keeps every rule, given the squares already placed."""
     length = track.length
-    if -behind - half < _wrapped(s - start_s, length) < ahead + half:
+    if -behind - half < arc_step(start_s, s, length) < ahead + half:
         return False
     line = track.centerline
     center = line.point_at(s) + offset * _normals_at(line, np.array([s]))[0]
     # Inside a corner tighter than the offset the normals cross: the point belongs to another part of the line.
     own = line.project(center)
-    if abs(_wrapped(own.s - s, length)) > _CONSISTENT or abs(own.offset - offset) > _CONSISTENT:
+    if abs(arc_step(s, own.s, length)) > _CONSISTENT or abs(own.offset - offset) > _CONSISTENT:
         return False
     heading = float(line.heading_at(s))
     # Corners and edge midpoints: a square this small against the track's curvature cannot bulge out between them.
@@ -301,17 +302,12 @@ def _acceptable(track, placed, s, offset, half, ahead, behind, min_gap, window, 
 
 def _passable(track, squares: np.ndarray, s: float, half: float, min_gap: float, window: float) -> bool:
     """Whether the squares within `window` along the line of arc length s leave a lateral gap of min_gap at s."""
-    near = np.abs(_wrapped(squares[:, 0] - s, track.length)) < window
+    near = np.abs(arc_step(s, squares[:, 0], track.length)) < window
     w_left, w_right = track.width_at(s)
     # Equal squares: sorted by offset, each one's gap to the next is a free stretch (or negative, none).
     offsets = np.sort(squares[near, 1])
     gaps = np.concatenate([offsets - half, [w_left]]) - np.concatenate([[-w_right], offsets + half])
     return bool(np.max(gaps) >= min_gap)
-
-
-def _wrapped(ds, length: float):
-    """Arc-length differences wrapped to [-length / 2, length / 2)."""
-    return (np.asarray(ds) + length / 2) % length - length / 2
 
 
 def sample_waypoint_obstacles(
