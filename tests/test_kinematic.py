@@ -169,6 +169,20 @@ def test_batched_equals_single(porto):
     assert batch_state.crashed[2] and not batch_state.crashed.all()
 
 
+def test_a_car_placed_with_another_cars_motion_drives_on_as_it_would(porto):
+    """What the search oracle relies on: a copy reset to a car's pose, speed and steering has the same future."""
+    car, copy = KinematicSim(porto), BatchedKinematic(porto, 2)
+    car.reset()
+    for _ in range(8):
+        state = car.step(3.0, 0.15, 5)
+    placed = copy.reset(poses=state.pose, motion=(state.speed, state.steering))
+    assert placed.speed.tolist() == [state.speed] * 2 and placed.steering.tolist() == [state.steering] * 2
+    for _ in range(6):
+        state, predicted = car.step(3.5, -0.1, 5), copy.step(3.5, -0.1, 5)
+    np.testing.assert_allclose(predicted.pose, [state.pose] * 2, rtol=0, atol=1e-9)
+    assert copy.reset(poses=state.pose).speed.tolist() == [0.0, 0.0]  # without motion: at rest
+
+
 def test_batched_partial_reset(porto):
     batch = BatchedKinematic(porto, 4)
     batch.step(np.full(4, 2.0), np.zeros(4), 20)

@@ -1,5 +1,5 @@
 """The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
-or a training run directory, optionally `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner
+`search` (an oracle that knows the obstacles: evaluation.search), or a training run directory, optionally `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner
 deterministically. Every agent acts at the planner rate (every `SimConfig.planner_every` control steps).
 """
 
@@ -18,6 +18,8 @@ from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
+ORACLES = ("search",)
+"""Agent names that act through the modification planner without a training run, by predicting the future."""
 ACTING = ("actor", "critic", "target")
 """How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or
 by its target actor (TD3's Polyak average of the actor)."""
@@ -70,12 +72,12 @@ class AgentSpec:
     @classmethod
     def parse(cls, text: str) -> "AgentSpec":
         """`pure_pursuit`, `follow_the_gap`, `RUN_DIR` or `RUN_DIR:CHECKPOINT`."""
-        if text in BASELINES:
+        if text in BASELINES + ORACLES:
             return cls(text)
         run_dir, _, checkpoint = text.partition(":")
         if not (Path(run_dir) / "config.json").is_file():
             raise ValueError(
-                f"unknown agent {text!r}: not one of {', '.join(BASELINES)}, and {run_dir!r} is not a training run "
+                f"unknown agent {text!r}: not one of {', '.join(BASELINES + ORACLES)}, and {run_dir!r} is not a training run "
                 "directory (no config.json)"
             )
         return cls(text, Path(run_dir), checkpoint or None)

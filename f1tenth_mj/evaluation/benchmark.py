@@ -20,7 +20,8 @@ import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
-from f1tenth_mj.evaluation.agents import ACTING, AgentSpec, Baseline, beams_read
+from f1tenth_mj.evaluation.agents import ACTING, ORACLES, AgentSpec, Baseline, beams_read
+from f1tenth_mj.evaluation.search import SearchPolicy
 from f1tenth_mj.presets import PRESETS, get_preset
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
@@ -182,7 +183,9 @@ class Evaluator:
         self.env = suite.load(env.task, **options)
         task, self.sim = self.env.task, self.env.physics.sim
         self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
-        if spec.run_dir is None:
+        if spec.name in ORACLES:
+            self.policy = SearchPolicy(self.env)
+        elif spec.run_dir is None:
             task.planner = Baseline(spec.name, task.planner)
             self.policy = lambda observation: np.zeros(1, np.float32)
 

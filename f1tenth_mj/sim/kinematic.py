@@ -134,8 +134,9 @@ class BatchedKinematic:
         self._state: BatchState | None = None
         self.reset()
 
-    def reset(self, poses=None, obstacles=None, cars=None) -> BatchState:
-        """Place cars (indices, default all) at rest at poses ((len(cars), 3) or (3,); default the start pose).
+    def reset(self, poses=None, obstacles=None, cars=None, motion=None) -> BatchState:
+        """Place cars (indices, default all) at poses ((len(cars), 3) or (3,); default the start pose), at rest or
+        with motion ((len(cars), 2) or (2,): speed and steering angle, e.g. another car's, to predict its future).
 
         obstacles ((K, 3) x, y, yaw of square centres) replaces the obstacles of all cars when given; a reset
         of all cars without obstacles clears them.
@@ -158,6 +159,8 @@ class BatchedKinematic:
                 self.grid.set_obstacles(np.zeros((0, 3)) if obstacles is None else obstacles)
         self._x[cars] = 0.0
         self._x[cars, :3] = poses
+        if motion is not None:
+            self._x[cars, 3:] = np.broadcast_to(np.asarray(motion, dtype=np.float64), (len(cars), 2))
         self._time[cars] = 0.0
         self._progress[cars] = 0.0
         self._laps[cars] = 0

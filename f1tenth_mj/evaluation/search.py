@@ -1,0 +1,70 @@
+"""An oracle in the agent's seat: what the modification planner's action allows a policy that knows the future.
+
+At every decision, `SearchPolicy` predicts a set of plans (a steering correction held for a few decisions,
+another for a few more, then none) over a horizon, with copies of the car in the kinematic model on the episode's own
+obstacles, and takes the first action of the plan that stays clear of walls and squares longest, the one that
+corrects the path follower least among those (the path follower alone whenever it stays clear). In the kinematic simulator the prediction is exact, so its completion with
+obstacles is what the action, the path follower, the speed rule and the 0.1 s between decisions leave
+reachable, with the squares known instead of seen: a learned agent completing fewer laps is limited by its
+learning, not by the interface it drives through.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+
+from f1tenth_mj.sim.kinematic import BatchedKinematic
+
+CORRECTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
+"""Actions (shares of the steering limit added to the path follower's) a plan's segments hold."""
+SEGMENTS = (3, 6)
+"""Decisions each segment of a plan holds its correction: one correction to swerve, another to swerve back or on
+past the next square, then none (the path follower alone) to the end of the horizon."""
+HORIZON = 20
+"""Decisions (2 s at the planner's 10 Hz) each plan is predicted for."""
+
+
+class SearchPolicy:
+    """The action of the best predicted plan for the state of `env` (a kinematic task), replanned every decision."""
+
+    def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON):
+        sim = env.physics.sim
+        if type(sim).__name__ != "KinematicSim":
+            raise ValueError(f"the search oracle predicts with the kinematic model; its task's simulator is "
+                             f"{type(sim).__name__}, not KinematicSim")
+        if min(segments, default=1) < 1 or sum(segments) > horizon:
+            raise ValueError(f"segments must be >= 1 decision and fit in horizon={horizon}, got {list(segments)}")
+        self.env = env
+        # Smallest changes first: a tie between plans goes to the one that corrects the path follower least.
+        sequences = sorted(itertools.product(corrections, repeat=len(segments)), key=lambda c: sum(map(abs, c)))
+        self.plans = np.zeros((len(sequences), horizon))
+        for plan, sequence in zip(self.plans, sequences):
+            plan[:sum(segments)] = np.repeat(sequence, segments)
+        # One beam: the copies' scans are never read, and the crash test does not depend on them.
+        config = dataclasses.replace(sim.config, num_beams=1)
+        self.alone = BatchedKinematic(sim.track, 1, sim.params, config)  # the path follower alone, the usual answer
+        self.cars = BatchedKinematic(sim.track, len(self.plans), sim.params, config)
+
+    def __call__(self, observation) -> np.ndarray:
+        """The first action of the plan that corrects the path follower least among those that stay clear
+        longest, from the task's current state (the observation is not needed)."""
+        horizon = self.plans.shape[1]
+        if self._clear(self.alone, self.plans[:1])[0] == horizon:
+            return np.zeros(1, np.float32)
+        return np.array([self.plans[np.argmax(self._clear(self.cars, self.plans)), 0]], np.float32)
+
+    def _clear(self, cars: BatchedKinematic, plans: np.ndarray) -> np.ndarray:
+        """Decisions (len(plans),) each plan keeps copies of the task's car clear of walls and squares."""
+        task, state = self.env.task, self.env.physics.state
+        planner = task.planner
+        predicted = cars.reset(poses=state.pose, obstacles=task.obstacle_positions, motion=(state.speed, state.steering))
+        clear = np.zeros(len(plans), dtype=np.int64)
+        for actions in plans.T:
+            now = [predicted.car(i) for i in range(len(plans))]
+            references = np.array([planner.references(planner.follow(car), action, car) for car, action in zip(now, actions)])
+            predicted = cars.step(references[:, 0], references[:, 1], n_steps=cars.config.planner_every)
+            clear += ~(predicted.crashed | predicted.physics_failure)
+        return clear
