@@ -1,6 +1,7 @@
 """The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
-`search` (an oracle that knows the obstacles: evaluation.search), or a training run directory, optionally `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner
-deterministically. Every agent acts at the planner rate (every `SimConfig.planner_every` control steps).
+`search` (an oracle that knows the obstacles: evaluation.search), or a training run directory, optionally
+`RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically. Every agent acts at the
+planner rate (every `SimConfig.planner_every` control steps).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class AgentSpec:
 
     @classmethod
     def parse(cls, text: str) -> "AgentSpec":
-        """`pure_pursuit`, `follow_the_gap`, `RUN_DIR` or `RUN_DIR:CHECKPOINT`."""
+        """`pure_pursuit`, `follow_the_gap`, `search`, `RUN_DIR` or `RUN_DIR:CHECKPOINT`."""
         if text in BASELINES + ORACLES:
             return cls(text)
         run_dir, _, checkpoint = text.partition(":")

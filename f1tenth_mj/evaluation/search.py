@@ -1,12 +1,12 @@
 """An oracle in the agent's seat: what the modification planner's action allows a policy that knows the future.
 
 At every decision, `SearchPolicy` predicts a set of plans (a steering correction held for a few decisions,
-another for a few more, then none) over a horizon, with copies of the car in the kinematic model on the episode's own
-obstacles, and takes the first action of the plan that stays clear of walls and squares longest, the one that
-corrects the path follower least among those (the path follower alone whenever it stays clear). In the kinematic simulator the prediction is exact, so its completion with
-obstacles is what the action, the path follower, the speed rule and the 0.1 s between decisions leave
-reachable, with the squares known instead of seen: a learned agent completing fewer laps is limited by its
-learning, not by the interface it drives through.
+another for a few more, then none) over a horizon, with copies of the car in the kinematic model on the
+episode's own obstacles, and takes the first action of the plan that stays clear of walls and squares longest,
+the one that corrects the path follower least among those (the path follower alone whenever it stays clear).
+In the kinematic simulator the prediction is exact, so its completion with obstacles is what the action, the
+path follower, the speed rule and the 0.1 s between decisions leave reachable, with the squares known instead
+of seen: a lower bound on the best any policy could do through this interface.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import itertools
 
 import numpy as np
 
-from f1tenth_mj.sim.kinematic import BatchedKinematic
+from f1tenth_mj.sim.kinematic import BatchedKinematic, KinematicSim
 
 CORRECTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Actions (shares of the steering limit added to the path follower's) a plan's segments hold."""
@@ -32,7 +32,7 @@ class SearchPolicy:
 
     def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON):
         sim = env.physics.sim
-        if type(sim).__name__ != "KinematicSim":
+        if not isinstance(sim, KinematicSim):
             raise ValueError(f"the search oracle predicts with the kinematic model; its task's simulator is "
                              f"{type(sim).__name__}, not KinematicSim")
         if min(segments, default=1) < 1 or sum(segments) > horizon:

@@ -32,6 +32,7 @@ import torch
 import tqdm
 from tensordict import TensorDictBase
 
+from f1tenth_mj.planners.modification import mirror_layout
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.ensemble import (
@@ -51,7 +52,6 @@ from f1tenth_mj.rl.factories import (
 )
 from f1tenth_mj.rl.loggers import log_episode, log_losses, make_logger
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
-from f1tenth_mj.planners.modification import mirror_layout
 from f1tenth_mj.rl.replay import PopulationReplay, mirror_transitions
 
 log = logging.getLogger(__name__)
