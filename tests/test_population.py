@@ -246,6 +246,17 @@ def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
         TrainConfig(optim=OptimConfig(mirror_share=-0.1))
 
 
+def test_the_search_warm_up_fills_the_replay_with_the_oracles_laps_in_the_kinematic_model_only(tmp_path):
+    config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20,
+                                       preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
+                         collector=CollectorConfig(steps=80, warmup_steps=80, warmup_policy="search"))
+    train_population([config], [tmp_path / "run"])
+    first = (tmp_path / "run" / "episodes.csv").read_text().splitlines()[1].split(",")
+    assert first[5] == "1"  # its first episode, with obstacles, is a completed lap
+    with pytest.raises(ValueError, match="not 'kinematic'"):
+        TrainConfig(collector=CollectorConfig(warmup_policy="search"))
+
+
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():
     buffer = PopulationReplay(members=2, capacity=4, seed=0, priority_alpha=1.0)
     for i in range(4):

@@ -1,5 +1,5 @@
 """The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
-`search` (an oracle that knows the obstacles: evaluation.search), or a training run directory, optionally
+`search` (an oracle that knows the obstacles: planners.search), or a training run directory, optionally
 `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically. Every agent acts at the
 planner rate (every `SimConfig.planner_every` control steps).
 """

@@ -18,7 +18,7 @@ from f1tenth_mj import cli_errors, files
 from f1tenth_mj.presets import Preset, get_preset
 
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
-WARMUP_POLICIES = ("uniform", "actor")
+WARMUP_POLICIES = ("uniform", "actor", "search")
 NOISE_KINDS = ("gaussian", "ou", "held")
 LOGGERS = ("csv", "tensorboard")
 
@@ -92,7 +92,8 @@ class CollectorConfig:
     warmup_steps: int = 1_000
     """Initial steps before the first update (the TD3 paper: 1000 outside fixed-length tasks)."""
     warmup_policy: str = "uniform"
-    """Actions of the warm-up: uniform (random in [-1, 1], the TD3 paper) or actor (actor plus noise, the paper's code)."""
+    """Actions of the warm-up: uniform (random in [-1, 1], the TD3 paper), actor (actor plus noise, the paper's
+    code) or search (planners.search's oracle, which knows the squares: demonstrations of passes; kinematic only)."""
 
 
 @dataclasses.dataclass
@@ -220,6 +221,9 @@ class TrainConfig:
             raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
         if self.collector.warmup_policy not in WARMUP_POLICIES:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
+        if self.collector.warmup_policy == "search" and self.env.simulator != "kinematic":
+            raise ValueError(f"collector.warmup_policy 'search' predicts with the kinematic model; env.simulator is "
+                             f"{self.env.simulator!r}, not 'kinematic'")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:

@@ -8,8 +8,8 @@ once per agent. One agent is a population of one (`train`).
 A run starts from freshly drawn networks, or from another run's (`network.init_from`: fine-tuning, e.g. under
 a harder crash test or in the other simulator), with fresh optimisers and an empty buffer.
 
-Each step, every member takes one action (uniform or actor-plus-noise during the warm-up, actor plus noise
-after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
+Each step, every member takes one action (uniform, actor-plus-noise or the search oracle during the warm-up,
+actor plus noise after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
 `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
 and target networks every `optim.policy_delay` of them), whose targets are `optim.n_step`-step returns,
 drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them. Each
@@ -33,6 +33,7 @@ import tqdm
 from tensordict import TensorDictBase
 
 from f1tenth_mj.planners.modification import mirror_layout
+from f1tenth_mj.planners.search import SearchPolicy
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import TrainConfig
 from f1tenth_mj.rl.ensemble import (
@@ -192,6 +193,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
     obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
     mirror = mirror_layout(obs_dim)
+    oracles = [SearchPolicy(member) for member in env.envs] if shared.collector.warmup_policy == "search" else []
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
@@ -281,6 +283,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         with torch.no_grad():
             if counters["steps"] < warmup and shared.collector.warmup_policy == "uniform":
                 action = noise.uniform()
+            elif counters["steps"] < warmup and shared.collector.warmup_policy == "search":
+                action = np.stack([oracle(None) for oracle in oracles])
             else:
                 greedy = actor(td.select("observation").unsqueeze(1))["action"].squeeze(1).numpy()
                 action = np.clip(greedy + noise.sample(), -1.0, 1.0)
