@@ -4,9 +4,9 @@ At every decision, `SearchPolicy` predicts a set of plans (a steering correction
 another for a few more, then none) over a horizon, with copies of the car in the kinematic model on the
 episode's own obstacles, and takes the first action of the plan that stays clear of walls and squares longest,
 the one that corrects the path follower least among those (the path follower alone whenever it stays clear).
-In the kinematic simulator the prediction is exact, so its completion with obstacles is what the action, the
-path follower, the speed rule and the 0.1 s between decisions leave reachable, with the squares known instead
-of seen: a lower bound on the best any policy could do through this interface.
+In the kinematic simulator the prediction is exact, so every lap it completes is one that the action, the path
+follower, the speed rule and the 0.1 s between decisions allow: with the squares known instead of seen, its
+completion is a lower bound on the best any policy could do through this interface (a finer search may do better).
 """
 
 from __future__ import annotations
