@@ -170,8 +170,8 @@ def test_the_search_oracle_passes_squares_pure_pursuit_hits_and_predicts_only_th
     outcomes = {agent: [benchmark.Evaluator(benchmark.Setup(agent, "oval_small", "kinematic", True, 0, preset_changes=longer)).episode(i).outcome
                         for i in (0, 1)] for agent in ("pure_pursuit", "search")}  # fmt: skip
     assert outcomes == {"pure_pursuit": ["crashed", "crashed"], "search": ["completed", "completed"]}
-    with pytest.raises(ValueError, match="not KinematicSim"):
-        benchmark.Evaluator(benchmark.Setup("search", "oval_small", "mujoco", True, 0))
+    with pytest.raises(ValueError, match="race it with --simulator kinematic, not 'mujoco'"):
+        benchmark.Setup("search", "oval_small", "mujoco", True, 0)
 
 
 def test_bad_agent_name_is_refused():

@@ -112,6 +112,12 @@ class Setup:
     act_by: str = "actor"
     """How a trained agent acts (agents.ACTING): its actor, or its critics' best action (a diagnostic)."""
 
+    def __post_init__(self):
+        # Refused here, in the parent process: a worker that fails to build its Evaluator breaks the whole pool.
+        if self.agent in ORACLES and self.simulator != "kinematic":
+            raise ValueError(f"agent {self.agent!r} predicts with the kinematic model; race it with --simulator "
+                             f"kinematic, not {self.simulator!r}")
+
 
 NEWER_FIELDS = ("preset_changes", "act_by")
 """Setup fields newer than the first evaluation records (of evaluate.py and the protocol): recorded only when
