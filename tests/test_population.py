@@ -235,8 +235,11 @@ def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
     mirrored = mirror_transitions(batch.clone(), 0.5, order, signs, torch.Generator().manual_seed(0))
     flipped = mirrored["action"][..., 0] < 0
     assert 0.4 < flipped.float().mean() < 0.6
-    torch.testing.assert_close(mirrored["observation"][flipped], torch.tensor([0.5, -0.2, 0.6, 0.1, 0.9, 0.3]).expand(int(flipped.sum()), 6))
-    torch.testing.assert_close(mirrored["next", "observation"][flipped][:, [1, 4]], torch.tensor([-0.21, 0.91]).expand(int(flipped.sum()), 2))
+    count = int(flipped.sum())
+    torch.testing.assert_close(mirrored["observation"][flipped],
+                               torch.tensor([0.5, -0.2, 0.6, 0.1, 0.9, 0.3]).expand(count, 6))
+    torch.testing.assert_close(mirrored["next", "observation"][flipped][:, [1, 4]],
+                               torch.tensor([-0.21, 0.91]).expand(count, 2))
     torch.testing.assert_close(mirrored["observation"][~flipped], observation[~flipped])
     torch.testing.assert_close(mirrored["next", "reward"], batch["next", "reward"])
     assert mirror_transitions(batch.clone(), 0.0, order, signs, torch.Generator())["action"].eq(0.25).all()

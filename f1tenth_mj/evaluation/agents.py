@@ -78,8 +78,8 @@ class AgentSpec:
         run_dir, _, checkpoint = text.partition(":")
         if not (Path(run_dir) / "config.json").is_file():
             raise ValueError(
-                f"unknown agent {text!r}: not one of {', '.join(BASELINES + ORACLES)}, and {run_dir!r} is not a training run "
-                "directory (no config.json)"
+                f"unknown agent {text!r}: not one of {', '.join(BASELINES + ORACLES)}, and {run_dir!r} is not a "
+                "training run directory (no config.json)"
             )
         return cls(text, Path(run_dir), checkpoint or None)
 

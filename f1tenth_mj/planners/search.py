@@ -60,11 +60,13 @@ class SearchPolicy:
         """Decisions (len(plans),) each plan keeps copies of the task's car clear of walls and squares."""
         task, state = self.env.task, self.env.physics.state
         planner = task.planner
-        predicted = cars.reset(poses=state.pose, obstacles=task.obstacle_positions, motion=(state.speed, state.steering))
+        predicted = cars.reset(poses=state.pose, obstacles=task.obstacle_positions,
+                               motion=(state.speed, state.steering))
         clear = np.zeros(len(plans), dtype=np.int64)
         for actions in plans.T:
             now = [predicted.car(i) for i in range(len(plans))]
-            references = np.array([planner.references(planner.follow(car), action, car) for car, action in zip(now, actions)])
+            references = np.array([planner.references(planner.follow(car), action, car)
+                                   for car, action in zip(now, actions)])
             predicted = cars.step(references[:, 0], references[:, 1], n_steps=cars.config.planner_every)
             clear += ~(predicted.crashed | predicted.physics_failure)
         return clear

@@ -9,10 +9,10 @@ A run starts from freshly drawn networks, or from another run's (`network.init_f
 a harder crash test or in the other simulator), with fresh optimisers and an empty buffer.
 
 Each step, every member takes one action (uniform, actor-plus-noise or the search oracle during the warm-up,
-actor plus noise after it), its transition is stored in its own replay buffer, and once the warm-up is over every member gets
-`optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own transitions (actor
-and target networks every `optim.policy_delay` of them), whose targets are `optim.n_step`-step returns,
-drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them. Each
+actor plus noise after it), its transition is stored in its own replay buffer, and once the warm-up is over
+every member gets `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own
+transitions (actor and target networks every `optim.policy_delay` of them), whose targets are
+`optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them. Each
 member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
