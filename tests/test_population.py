@@ -11,7 +11,15 @@ from torchrl.envs.utils import check_env_specs
 
 import tasks
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
+from f1tenth_mj.rl.config import (
+    CollectorConfig,
+    EnvConfig,
+    LoggingConfig,
+    NetworkConfig,
+    OptimConfig,
+    ReplayBufferConfig,
+    TrainConfig,
+)
 from f1tenth_mj.rl.exploration import ExplorationNoise
 from f1tenth_mj.rl.factories import (
     make_actor,
@@ -252,12 +260,48 @@ def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
 def test_the_search_warm_up_fills_the_replay_with_the_oracles_laps_in_the_kinematic_model_only(tmp_path):
     config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20,
                                        preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
-                         collector=CollectorConfig(steps=80, warmup_steps=80, warmup_policy="search"))
+                         collector=CollectorConfig(steps=200, warmup_steps=80, warmup_policy="search"),
+                         optim=OptimConfig(bc_weight=1.0, batch_size=32), logging=LoggingConfig(checkpoint_every=100))
     train_population([config], [tmp_path / "run"])
     first = (tmp_path / "run" / "episodes.csv").read_text().splitlines()[1].split(",")
     assert first[5] == "1"  # its first episode, with obstacles, is a completed lap
+    # The demonstrations the behaviour-cloning term clones are the warm-up's, and a checkpoint keeps their count.
+    assert checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))["counters"]["demonstrations"] == 80
     with pytest.raises(ValueError, match="not 'kinematic'"):
         TrainConfig(collector=CollectorConfig(warmup_policy="search"))
+
+
+def test_the_behaviour_cloning_term_pulls_each_actor_to_its_demonstrations_actions():
+    """With bc_weight the actors move to the demonstrations' actions on their observations; without, they do not."""
+    demonstrations = _batch(2, n=64, seed=5)
+    demonstrations["action"] = torch.tensor([0.6, -0.4]).reshape(2, 1, 1).expand(2, 64, ACT).clone()
+    errors = {}
+    for weight in (0.0, 10.0):
+        loss, updater = make_population_loss(OptimConfig(), NET, [0, 1], OBS, ACT)
+        actor_optim, critic_optim = make_optimizers(OptimConfig(), loss)
+        for i in range(300):
+            td3_update(_batch(2, seed=i), loss, critic_optim, actor_optim, updater, update_actor=True,
+                       demonstrations=demonstrations, bc_weight=weight)
+        with torch.no_grad():
+            action = loss.actor_network(demonstrations.select("observation"))["action"]
+        errors[weight] = (action - demonstrations["action"]).abs().amax((1, 2))
+    assert bool((errors[10.0] < 0.1).all()), errors
+    assert bool((errors[0.0] > 0.3).all()), errors
+
+
+def test_sample_first_draws_only_each_members_first_transitions():
+    buffer = PopulationReplay(members=2, capacity=8, seed=0)
+    for i in range(6):
+        buffer.extend(TensorDict({"x": torch.tensor([[float(i)], [10.0 + i]])}, batch_size=[2]), keep=torch.tensor([True, True]))
+    x = buffer.sample_first(torch.tensor([2, 4]), 2000)["x"][..., 0]
+    assert set(x[0].tolist()) == {0.0, 1.0} and set(x[1].tolist()) == {10.0, 11.0, 12.0, 13.0}
+    with pytest.raises(ValueError, match="counts"):
+        buffer.sample_first(torch.tensor([2, 7]), 10)
+    with pytest.raises(ValueError, match="warmup_policy 'search'"):
+        TrainConfig(optim=OptimConfig(bc_weight=1.0))
+    with pytest.raises(ValueError, match="buffer_size 10 must be >= collector.steps"):
+        TrainConfig(env=EnvConfig(simulator="kinematic"), collector=CollectorConfig(warmup_policy="search"),
+                    replay_buffer=ReplayBufferConfig(buffer_size=10), optim=OptimConfig(bc_weight=1.0))
 
 
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():

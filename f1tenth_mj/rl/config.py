@@ -163,6 +163,10 @@ class OptimConfig:
     mirror_share: float = 0.0
     """Share of each mini-batch replaced by its left-right mirror image (the same steps on the mirrored track,
     steering negated): data augmentation that trains passing on both sides (0: none, TD3's)."""
+    bc_weight: float = 0.0
+    """Weight of a behaviour-cloning term in the actor's loss, the squared distance to the search warm-up's
+    actions on a mini-batch of its transitions (TD3+BC, Fujimoto & Gu 2021, on demonstrations as in DDPGfD); the Q
+    term is then divided by its batch's mean |Q|, so a weight means the same under every reward signal (0: TD3's)."""
 
 
 @dataclasses.dataclass
@@ -224,6 +228,14 @@ class TrainConfig:
         if self.collector.warmup_policy == "search" and self.env.simulator != "kinematic":
             raise ValueError(f"collector.warmup_policy 'search' predicts with the kinematic model; env.simulator is "
                              f"{self.env.simulator!r}, not 'kinematic'")
+        if self.optim.bc_weight < 0:
+            raise ValueError(f"optim.bc_weight must be >= 0, got {self.optim.bc_weight}")
+        if self.optim.bc_weight and not (self.collector.warmup_policy == "search" and self.collector.warmup_steps):
+            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search warm-up's demonstrations: it needs "
+                             f"collector.warmup_policy 'search' (got {self.collector.warmup_policy!r}) and warmup_steps > 0")
+        if self.optim.bc_weight and self.replay_buffer.buffer_size < self.collector.steps:
+            raise ValueError(f"optim.bc_weight keeps the demonstrations in the replay: replay_buffer.buffer_size "
+                             f"{self.replay_buffer.buffer_size} must be >= collector.steps {self.collector.steps}")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:

@@ -100,6 +100,15 @@ class PopulationReplay:
             self._extend_returns(batch, rows, index, n_step, gamma)
         return batch
 
+    def sample_first(self, counts: torch.Tensor, batch_size: int) -> TensorDictBase:
+        """batch_size of each member k's first counts[k] stored transitions, uniformly with replacement: batch
+        (members, batch_size). They are the oldest while the ring has not wrapped (e.g. a warm-up's)."""
+        if int(counts.min()) < 1 or bool((counts > self.sizes).any()) or int(self.writes.max()) > self.capacity:
+            raise ValueError(f"sample_first needs 1 to size first transitions of every member, unwrapped: counts "
+                             f"{counts.tolist()}, sizes {self.sizes.tolist()}, capacity {self.capacity}")
+        index = (torch.rand(self.members, batch_size, generator=self.generator) * counts[:, None]).long()
+        return self._storage[torch.arange(self.members)[:, None], index]
+
     def update_priorities(self, index: torch.Tensor, td_error: torch.Tensor) -> None:
         """Set the priorities of the transitions drawn at index (members, batch) from their |TD error|."""
         if not self.prioritized:

@@ -12,7 +12,9 @@ Each step, every member takes one action (uniform, actor-plus-noise or the searc
 actor plus noise after it), its transition is stored in its own replay buffer, and once the warm-up is over
 every member gets `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own
 transitions (actor and target networks every `optim.policy_delay` of them), whose targets are
-`optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them. Each
+`optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them.
+With `optim.bc_weight`, each actor update also pulls the actors towards the search warm-up's actions on a
+mini-batch of its transitions, which stay in the buffer (TD3+BC's loss on demonstrations). Each
 member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
@@ -104,11 +106,14 @@ def _refuse_non_finite(losses: torch.Tensor, which: str) -> None:
         raise NonFiniteLoss(f"non-finite {which} loss of member(s) {bad}: {losses.tolist()}")
 
 
-def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool):
+def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool,
+               demonstrations: TensorDictBase | None = None, bc_weight: float = 0.0):
     """One TD3 step of every member: critics always; actors and targets on delayed steps.
 
     The loss is TD3Loss's per-sample loss (times the batch's "priority_weight", where it has them) averaged over
     each member's batch and summed over members, so each member's gradient is exactly its own mean loss's.
+    With bc_weight, the actor's is TD3+BC's on `demonstrations` (members, batch): -Q / mean|Q| plus bc_weight
+    times the squared distance of its actions to theirs.
     Returns the members' critic and actor losses (members,) and each sample's |TD error| (members, batch), the
     larger of the twin critics'.
     """
@@ -121,7 +126,15 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     critic_optim.step()
     if not update_actor:
         return critic_loss.detach(), None, td_error
-    actor_loss = loss.actor_loss(batch)[0].mean(-1)
+    actor_loss = loss.actor_loss(batch)[0]
+    if bc_weight:
+        # -Q over the batch's mean |Q|: the reward signal's scale cancels, so bc_weight weighs the same against it.
+        actor_loss = actor_loss / actor_loss.abs().mean(-1, keepdim=True).detach()
+        with loss.actor_network_params.to_module(loss.actor_network):
+            cloned = loss.actor_network(demonstrations.select("observation"))["action"]
+        actor_loss = actor_loss.mean(-1) + bc_weight * (cloned - demonstrations["action"]).pow(2).sum(-1).mean(-1)
+    else:
+        actor_loss = actor_loss.mean(-1)
     _refuse_non_finite(actor_loss, "actor")
     actor_optim.zero_grad()
     actor_loss.sum().backward()
@@ -182,6 +195,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
 
     states = None
     counters = {"steps": 0, "updates": 0, "episodes": [0] * members}
+    demonstrations = None  # each member's count of warm-up transitions, the first in its buffer (bc_weight)
     if resume_step is not None:
         states = [checkpoint.load_checkpoint(checkpoint.checkpoint_path(d, resume_step)) for d in run_dirs]
         counters = {
@@ -189,6 +203,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             "updates": states[0]["counters"]["updates"],
             "episodes": [s["counters"]["episodes"] for s in states],
         }
+        if resume_step >= shared.collector.warmup_steps:
+            demonstrations = torch.tensor([s["counters"].get("demonstrations", 0) for s in states])
 
     env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
     obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
@@ -253,7 +269,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             state = {
                 "meta": metas[k],
                 "config": configs[k].to_dict(),
-                "counters": {"steps": counters["steps"], "updates": counters["updates"], "episodes": counters["episodes"][k]},
+                "counters": {"steps": counters["steps"], "updates": counters["updates"], "episodes": counters["episodes"][k],
+                             "demonstrations": 0 if demonstrations is None else int(demonstrations[k])},
                 "population": {"runs": [str(d) for d in run_dirs], "member": k},
                 "loss": member_loss_state(loss_state, k),
                 "actor": member_actor_state(loss, k, single_actor),
@@ -310,17 +327,23 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         bar.update(1)
         if after["done"].any():
             bar.set_postfix(completion=f"{np.mean([sum(r) / max(len(r), 1) for r in recent]):.2f}", refresh=False)
+        if counters["steps"] == warmup:
+            demonstrations = buffer.sizes.clone()
         if counters["steps"] >= warmup and int(buffer.sizes.min()) >= shared.optim.batch_size:
             beta = shared.optim.priority_beta + (1 - shared.optim.priority_beta) * counters["steps"] / total
             for _ in range(shared.optim.updates_per_step):
                 counters["updates"] += 1
+                update_actor = counters["updates"] % shared.optim.policy_delay == 0
                 batch = buffer.sample(shared.optim.batch_size, shared.optim.n_step, shared.optim.gamma, beta)
                 if shared.optim.mirror_share:
                     batch = mirror_transitions(batch, shared.optim.mirror_share, *mirror, buffer.generator)
+                cloned = None
+                if shared.optim.bc_weight and update_actor:
+                    cloned = buffer.sample_first(demonstrations, shared.optim.batch_size)
                 try:
                     critic_loss, actor_loss, td_error = td3_update(
-                        batch, loss, critic_optim, actor_optim, target_updater,
-                        update_actor=counters["updates"] % shared.optim.policy_delay == 0,
+                        batch, loss, critic_optim, actor_optim, target_updater, update_actor,
+                        demonstrations=cloned, bc_weight=shared.optim.bc_weight,
                     )  # fmt: skip
                 except NonFiniteLoss as error:
                     raise NonFiniteLoss(f"{error} ({', '.join(str(d) for d in run_dirs)}) at step {counters['steps']}; "
