@@ -258,15 +258,25 @@ def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
 
 
 def test_the_search_warm_up_fills_the_replay_with_the_oracles_laps_in_the_kinematic_model_only(tmp_path):
-    config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20,
-                                       preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
-                         collector=CollectorConfig(steps=200, warmup_steps=80, warmup_policy="search"),
-                         optim=OptimConfig(bc_weight=1.0, batch_size=32), logging=LoggingConfig(checkpoint_every=100))
-    train_population([config], [tmp_path / "run"])
+    def config(steps):
+        return TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20,
+                                         preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
+                           collector=CollectorConfig(steps=steps, warmup_steps=80, warmup_policy="search"),
+                           optim=OptimConfig(bc_weight=1.0, batch_size=32), logging=LoggingConfig(checkpoint_every=100))
+
+    train_population([config(200)], [tmp_path / "run"])
     first = (tmp_path / "run" / "episodes.csv").read_text().splitlines()[1].split(",")
     assert first[5] == "1"  # its first episode, with obstacles, is a completed lap
-    # The demonstrations the behaviour-cloning term clones are the warm-up's, and a checkpoint keeps their count.
-    assert checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))["counters"]["demonstrations"] == 80
+    # The demonstrations the behaviour-cloning term clones are the warm-up's; a checkpoint keeps their count, so
+    # a run cut after the warm-up resumes cloning the same ones, exactly.
+    whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))
+    assert whole["counters"]["demonstrations"] == 80
+    train_population([config(150)], [tmp_path / "cut"])
+    train_population([config(200)], [tmp_path / "cut"], resume=True)
+    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "cut", 200))
+    assert resumed["counters"] == whole["counters"]
+    for key, value in whole["loss"].items():
+        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
     with pytest.raises(ValueError, match="not 'kinematic'"):
         TrainConfig(collector=CollectorConfig(warmup_policy="search"))
 
