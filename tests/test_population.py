@@ -31,7 +31,7 @@ from f1tenth_mj.rl.factories import (
 )
 from f1tenth_mj.planners.modification import mirror_layout, policy_vector
 from f1tenth_mj.envs import reseed
-from f1tenth_mj.rl.replay import PRIORITY_EPS, PopulationReplay, mirror_transitions
+from f1tenth_mj.rl.replay import PRIORITY_EPS, Demonstrations, PopulationReplay, mirror_transitions
 from f1tenth_mj.rl.train import check_population, td3_update, train_population
 
 OBS, ACT = 14, 1
@@ -299,19 +299,60 @@ def test_the_behaviour_cloning_term_pulls_each_actor_to_its_demonstrations_actio
     assert bool((errors[0.0] > 0.3).all()), errors
 
 
-def test_sample_first_draws_only_each_members_first_transitions():
-    buffer = PopulationReplay(members=2, capacity=8, seed=0)
-    for i in range(6):
-        buffer.extend(TensorDict({"x": torch.tensor([[float(i)], [10.0 + i]])}, batch_size=[2]), keep=torch.tensor([True, True]))
-    x = buffer.sample_first(torch.tensor([2, 4]), 2000)["x"][..., 0]
-    assert set(x[0].tolist()) == {0.0, 1.0} and set(x[1].tolist()) == {10.0, 11.0, 12.0, 13.0}
-    with pytest.raises(ValueError, match="counts"):
-        buffer.sample_first(torch.tensor([2, 7]), 10)
-    with pytest.raises(ValueError, match="warmup_policy 'search'"):
+def test_demonstrations_keep_every_members_pairs_and_round_trip():
+    demonstrations = Demonstrations(members=2)
+    with pytest.raises(ValueError, match="no demonstrations"):
+        demonstrations.sample(4, torch.Generator())
+    for i in range(1500):  # past the first allocation, which doubles
+        demonstrations.add(torch.tensor([[float(i)], [10_000.0 + i]]), torch.tensor([[i / 1500], [-i / 1500]]))
+    batch = demonstrations.sample(3000, torch.Generator().manual_seed(0))
+    assert batch.batch_size == torch.Size([2, 3000])
+    observation = batch["observation"][..., 0]
+    assert 0 <= observation[0].min() and observation[0].max() < 1500 and observation[1].min() >= 10_000
+    torch.testing.assert_close(batch["action"][0, :, 0], observation[0] / 1500)  # each pair stays together
+    restored = Demonstrations(members=2)
+    restored.load_members([demonstrations.member_state(0), demonstrations.member_state(1)])
+    assert len(restored) == 1500
+    again = restored.sample(3000, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again["observation"], batch["observation"], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="same count"):
+        restored.load_members([demonstrations.member_state(0), None])
+
+
+def test_behaviour_cloning_needs_demonstrations_and_labels_need_the_kinematic_model():
+    with pytest.raises(ValueError, match="warmup_policy 'search' with warmup_steps > 0"):
         TrainConfig(optim=OptimConfig(bc_weight=1.0))
-    with pytest.raises(ValueError, match="buffer_size 10 must be >= collector.steps"):
-        TrainConfig(env=EnvConfig(simulator="kinematic"), collector=CollectorConfig(warmup_policy="search"),
-                    replay_buffer=ReplayBufferConfig(buffer_size=10), optim=OptimConfig(bc_weight=1.0))
+    with pytest.raises(ValueError, match="label_every 10 labels demonstrations"):
+        TrainConfig(env=EnvConfig(simulator="kinematic"), collector=CollectorConfig(label_every=10))
+    with pytest.raises(ValueError, match="label_every 10 predicts with the kinematic model"):
+        TrainConfig(collector=CollectorConfig(label_every=10), optim=OptimConfig(bc_weight=1.0))
+    with pytest.raises(ValueError, match="label_every must be >= 0"):
+        TrainConfig(collector=CollectorConfig(label_every=-1))
+
+
+def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exactly(tmp_path):
+    def config(steps):
+        return TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20, obstacles=True,
+                                         preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
+                           collector=CollectorConfig(steps=steps, warmup_steps=80, warmup_policy="actor",
+                                                     label_every=20),
+                           optim=OptimConfig(bc_weight=1.0, batch_size=32), logging=LoggingConfig(checkpoint_every=100))
+
+    train_population([config(200)], [tmp_path / "run"])
+    # Labels at steps 80, 100, ..., 180 of the actor's own driving: the run's states, the oracle's actions.
+    replay = torch.load(checkpoint.replay_path(tmp_path / "run", 200), weights_only=True)
+    labels = replay["demonstrations"]
+    assert len(labels["observation"]) == 6
+    torch.testing.assert_close(labels["observation"], replay["transitions"]["observation"][80:200:20], rtol=0, atol=0)
+    assert set(labels["action"].reshape(-1).tolist()) <= {-1.0, -0.5, 0.0, 0.5, 1.0}
+    whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))
+    assert whole["counters"]["demonstrations"] == 6
+    train_population([config(150)], [tmp_path / "cut"])
+    train_population([config(200)], [tmp_path / "cut"], resume=True)
+    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "cut", 200))
+    assert resumed["counters"] == whole["counters"]
+    for key, value in whole["loss"].items():
+        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
 
 
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():

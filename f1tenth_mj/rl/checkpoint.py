@@ -1,9 +1,9 @@
 """Checkpoints of a training run, and the trained policy read back from one.
 
 A run folder holds `checkpoints/step_<N>.pt` (networks, target networks, optimisers, counters, torch's
-random state; small, one kept per checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer, kept for
-the two newest checkpoints). Both hold tensors and plain types only, so they load with
-`torch.load(weights_only=True)`. Each file is written to a temporary file and renamed, the step file after its
+random state; small, one kept per checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer and the
+search oracle's demonstrations, kept for the two newest checkpoints). Both hold tensors and plain types only,
+so they load with `torch.load(weights_only=True)`. Each file is written to a temporary file and renamed, the step file after its
 replay buffer, and the previous pair stays until the new one is complete: a resume starts from the newest
 pair that reads back whole, and says so when that is not the newest.
 """
@@ -175,9 +175,12 @@ def load_checkpoint(path: Path, expected_meta: Mapping[str, Any] | None = None) 
     return state
 
 
-def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> None:
-    """Refill member's part of a PopulationReplay from the buffer saved with the checkpoint at `step` (weights only)."""
-    buffer.load_member_state(member, torch.load(replay_path(run_dir, step), weights_only=True))
+def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> dict[str, Any] | None:
+    """Refill member's part of a PopulationReplay from the buffer saved with the checkpoint at `step` (weights only);
+    returns the member's demonstrations saved beside it (`replay.Demonstrations.member_state`)."""
+    state = torch.load(replay_path(run_dir, step), weights_only=True)
+    buffer.load_member_state(member, state)
+    return state.get("demonstrations")
 
 
 class Policy:

@@ -94,6 +94,9 @@ class CollectorConfig:
     warmup_policy: str = "uniform"
     """Actions of the warm-up: uniform (random in [-1, 1], the TD3 paper), actor (actor plus noise, the paper's
     code) or search (planners.search's oracle, which knows the squares: demonstrations of passes; kinematic only)."""
+    label_every: int = 0
+    """Steps between the search oracle's labels of every member's own state after the warm-up, demonstrations for
+    optim.bc_weight on the states the actor drives into (DAgger, Ross et al. 2011; kinematic only); 0: none."""
 
 
 @dataclasses.dataclass
@@ -164,9 +167,10 @@ class OptimConfig:
     """Share of each mini-batch replaced by its left-right mirror image (the same steps on the mirrored track,
     steering negated): data augmentation that trains passing on both sides (0: none, TD3's)."""
     bc_weight: float = 0.0
-    """Weight of a behaviour-cloning term in the actor's loss, the squared distance to the search warm-up's
-    actions on a mini-batch of its transitions (TD3+BC, Fujimoto & Gu 2021, on demonstrations as in DDPGfD); the Q
-    term is then divided by its batch's mean |Q|, so a weight means the same under every reward signal (0: TD3's)."""
+    """Weight of a behaviour-cloning term in the actor's loss, the squared distance to the search oracle's actions
+    on a mini-batch of its demonstrations, its warm-up steps and its labels (collector.label_every) (TD3+BC,
+    Fujimoto & Gu 2021, on demonstrations as in DDPGfD); the Q term is then divided by its batch's mean |Q|, so a
+    weight means the same under every reward signal (0: TD3's)."""
 
 
 @dataclasses.dataclass
@@ -225,17 +229,23 @@ class TrainConfig:
             raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
         if self.collector.warmup_policy not in WARMUP_POLICIES:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
-        if self.collector.warmup_policy == "search" and self.env.simulator != "kinematic":
-            raise ValueError(f"collector.warmup_policy 'search' predicts with the kinematic model; env.simulator is "
-                             f"{self.env.simulator!r}, not 'kinematic'")
+        searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
+        if self.collector.label_every < 0:
+            raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
+        for name, used in (("warmup_policy 'search'", self.collector.warmup_policy == "search"),
+                           (f"label_every {self.collector.label_every}", self.collector.label_every > 0)):
+            if used and self.env.simulator != "kinematic":
+                raise ValueError(f"collector.{name} predicts with the kinematic model; env.simulator is "
+                                 f"{self.env.simulator!r}, not 'kinematic'")
         if self.optim.bc_weight < 0:
             raise ValueError(f"optim.bc_weight must be >= 0, got {self.optim.bc_weight}")
-        if self.optim.bc_weight and not (self.collector.warmup_policy == "search" and self.collector.warmup_steps):
-            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search warm-up's demonstrations: it needs "
-                             f"collector.warmup_policy 'search' (got {self.collector.warmup_policy!r}) and warmup_steps > 0")
-        if self.optim.bc_weight and self.replay_buffer.buffer_size < self.collector.steps:
-            raise ValueError(f"optim.bc_weight keeps the demonstrations in the replay: replay_buffer.buffer_size "
-                             f"{self.replay_buffer.buffer_size} must be >= collector.steps {self.collector.steps}")
+        if self.optim.bc_weight and not (searching or self.collector.label_every):
+            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search oracle's demonstrations: it needs "
+                             f"collector.warmup_policy 'search' with warmup_steps > 0 (got {self.collector.warmup_policy!r}, "
+                             f"{self.collector.warmup_steps}) or collector.label_every > 0")
+        if self.collector.label_every and not self.optim.bc_weight:
+            raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
+                             "behaviour-cloning term: it needs optim.bc_weight > 0")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:

@@ -16,6 +16,9 @@ largest priority so far), with importance-sampling weights (size P(i))**-beta, o
 "priority_weight", which TorchRL's TD3Loss multiplies into its losses, and the drawn indices in "index" for
 `update_priorities`. Rare transitions the critics get wrong, such as the steps before a crash, are seen
 more often.
+
+Beside the buffers, `Demonstrations` keeps the search oracle's actions on each member's states, which the
+behaviour-cloning term of the actors' loss draws its targets from.
 """
 
 from __future__ import annotations
@@ -100,15 +103,6 @@ class PopulationReplay:
             self._extend_returns(batch, rows, index, n_step, gamma)
         return batch
 
-    def sample_first(self, counts: torch.Tensor, batch_size: int) -> TensorDictBase:
-        """batch_size of each member k's first counts[k] stored transitions, uniformly with replacement: batch
-        (members, batch_size). They are the oldest while the ring has not wrapped (e.g. a warm-up's)."""
-        if int(counts.min()) < 1 or bool((counts > self.sizes).any()) or int(self.writes.max()) > self.capacity:
-            raise ValueError(f"sample_first needs 1 to size first transitions of every member, unwrapped: counts "
-                             f"{counts.tolist()}, sizes {self.sizes.tolist()}, capacity {self.capacity}")
-        index = (torch.rand(self.members, batch_size, generator=self.generator) * counts[:, None]).long()
-        return self._storage[torch.arange(self.members)[:, None], index]
-
     def update_priorities(self, index: torch.Tensor, td_error: torch.Tensor) -> None:
         """Set the priorities of the transitions drawn at index (members, batch) from their |TD error|."""
         if not self.prioritized:
@@ -174,6 +168,62 @@ class PopulationReplay:
     def set_generator_state(self, state: torch.Tensor) -> None:
         """Restore the sampling generator."""
         self.generator.set_state(state)
+
+
+class Demonstrations:
+    """Each member's (observation, action) pairs of the search oracle, the targets of the behaviour-cloning term:
+    the oracle's own warm-up steps and its labels of states the member's actor drove into (DAgger, Ross et al.
+    2011). Members are labelled in lock-step, so each holds the same count; none is ever overwritten."""
+
+    def __init__(self, members: int):
+        if members < 1:
+            raise ValueError(f"members must be >= 1, got {members}")
+        self.members = members
+        self.count = 0
+        self._observation: torch.Tensor | None = None
+        self._action: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.count
+
+    def add(self, observation: torch.Tensor, action: torch.Tensor) -> None:
+        """Store one pair per member: observation (members, obs_dim), the oracle's action (members, action_dim)."""
+        if self._observation is None:
+            self._observation = observation.new_zeros(self.members, 1024, observation.shape[-1])
+            self._action = action.new_zeros(self.members, 1024, action.shape[-1])
+        if self.count == self._observation.shape[1]:  # doubling keeps the appends amortised O(1)
+            self._observation = torch.cat([self._observation, torch.zeros_like(self._observation)], 1)
+            self._action = torch.cat([self._action, torch.zeros_like(self._action)], 1)
+        self._observation[:, self.count] = observation
+        self._action[:, self.count] = action
+        self.count += 1
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> TensorDictBase:
+        """batch_size pairs of every member, uniformly with replacement: batch (members, batch_size)."""
+        if not self.count:
+            raise ValueError("no demonstrations to sample: the search oracle has labelled no state yet")
+        index = (torch.rand(self.members, batch_size, generator=generator) * self.count).long()
+        rows = torch.arange(self.members)[:, None]
+        return TensorDict({"observation": self._observation[rows, index], "action": self._action[rows, index]},
+                          batch_size=[self.members, batch_size])
+
+    def member_state(self, member: int) -> dict[str, torch.Tensor] | None:
+        """Member's pairs, oldest first, as plain tensors (None before the first)."""
+        if not self.count:
+            return None
+        return {"observation": self._observation[member, : self.count].clone(),
+                "action": self._action[member, : self.count].clone()}
+
+    def load_members(self, states) -> None:
+        """Refill every member's pairs from their member_state, in member order; they must hold the same count."""
+        counts = [0 if state is None else len(state["observation"]) for state in states]
+        if len(states) != self.members or len(set(counts)) != 1:
+            raise ValueError(f"{self.members} members labelled in lock-step hold the same count of demonstrations, "
+                             f"got {counts}")
+        self.count = counts[0]
+        if self.count:
+            self._observation = torch.stack([state["observation"] for state in states])
+            self._action = torch.stack([state["action"] for state in states])
 
 
 def mirror_transitions(batch: TensorDictBase, share: float, order, signs, generator: torch.Generator) -> TensorDictBase:

@@ -13,8 +13,9 @@ actor plus noise after it), its transition is stored in its own replay buffer, a
 every member gets `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own
 transitions (actor and target networks every `optim.policy_delay` of them), whose targets are
 `optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them.
-With `optim.bc_weight`, each actor update also pulls the actors towards the search warm-up's actions on a
-mini-batch of its transitions, which stay in the buffer (TD3+BC's loss on demonstrations). Each
+With `optim.bc_weight`, each actor update also pulls the actors towards the search oracle's actions on a
+mini-batch of its demonstrations (TD3+BC's loss on them): the oracle's warm-up steps, and with
+`collector.label_every` its labels of the states each member's own actor drives into (DAgger). Each
 member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
@@ -55,7 +56,7 @@ from f1tenth_mj.rl.factories import (
 )
 from f1tenth_mj.rl.loggers import log_episode, log_losses, make_logger
 from f1tenth_mj.rl.logs import EPISODE_FIELDS, UPDATE_FIELDS, CsvLog, plot_training_curve
-from f1tenth_mj.rl.replay import PopulationReplay, mirror_transitions
+from f1tenth_mj.rl.replay import Demonstrations, PopulationReplay, mirror_transitions
 
 log = logging.getLogger(__name__)
 
@@ -195,7 +196,6 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
 
     states = None
     counters = {"steps": 0, "updates": 0, "episodes": [0] * members}
-    demonstrations = None  # each member's count of warm-up transitions, the first in its buffer (bc_weight)
     if resume_step is not None:
         states = [checkpoint.load_checkpoint(checkpoint.checkpoint_path(d, resume_step)) for d in run_dirs]
         counters = {
@@ -203,19 +203,19 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             "updates": states[0]["counters"]["updates"],
             "episodes": [s["counters"]["episodes"] for s in states],
         }
-        if resume_step >= shared.collector.warmup_steps:
-            demonstrations = torch.tensor([s["counters"].get("demonstrations", 0) for s in states])
 
     env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
     obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
     mirror = mirror_layout(obs_dim)
-    oracles = [SearchPolicy(member) for member in env.envs] if shared.collector.warmup_policy == "search" else []
+    label_every = shared.collector.label_every
+    oracles = [SearchPolicy(member) for member in env.envs] if shared.collector.warmup_policy == "search" or label_every else []
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
     actor_optim, critic_optim = make_optimizers(shared.optim, loss)
     capacity = min(shared.replay_buffer.buffer_size, shared.collector.steps)
     buffer = PopulationReplay(members, capacity, seed=seeds[0], priority_alpha=shared.optim.priority_alpha)
+    demonstrations = Demonstrations(members)
     noise = ExplorationNoise(
         shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
         hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
@@ -236,11 +236,16 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         td = env.reset()
         noise.reset(range(members))
     else:
+        saved = []
         for k, (state, run_dir) in enumerate(zip(states, run_dirs)):
             checkpoint.check_meta(state["meta"], metas[k], checkpoint.checkpoint_path(run_dir, resume_step))
-            checkpoint.restore_member_replay(buffer, k, run_dir, resume_step)
+            saved.append(checkpoint.restore_member_replay(buffer, k, run_dir, resume_step))
+            if state["counters"].get("demonstrations", 0) and saved[-1] is None:
+                raise ValueError(f"{checkpoint.replay_path(run_dir, resume_step)} was saved before demonstrations were "
+                                 "kept beside the replay: its behaviour cloning cannot resume; train the run anew")
             noise.load_member_state(k, state["noise"])
             env.restore(k, state["episode"])
+        demonstrations.load_members(saved)
         loss.load_state_dict(stack_loss_states([s["loss"] for s in states]))
         actor_optim.load_state_dict(stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
         critic_optim.load_state_dict(stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
@@ -270,7 +275,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 "meta": metas[k],
                 "config": configs[k].to_dict(),
                 "counters": {"steps": counters["steps"], "updates": counters["updates"], "episodes": counters["episodes"][k],
-                             "demonstrations": 0 if demonstrations is None else int(demonstrations[k])},
+                             "demonstrations": len(demonstrations)},
                 "population": {"runs": [str(d) for d in run_dirs], "member": k},
                 "loss": member_loss_state(loss_state, k),
                 "actor": member_actor_state(loss, k, single_actor),
@@ -285,7 +290,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                     "actor": torch.stack(actor_losses)[:, k] if actor_losses else torch.zeros(0),
                 },
             }
-            checkpoint.save_checkpoint(run_dir, counters["steps"], state, buffer.member_state(k))
+            replay = {**buffer.member_state(k), "demonstrations": demonstrations.member_state(k)}
+            checkpoint.save_checkpoint(run_dir, counters["steps"], state, replay)
             plot_training_curve(run_dir / "episodes.csv", run_dir / "training_curve.png", shared.logging.curve_window, configs[k].env.task)
 
     total, warmup = shared.collector.steps, shared.collector.warmup_steps
@@ -297,11 +303,16 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     steps_at_start = counters["steps"]
     bar = tqdm.tqdm(total=total, initial=counters["steps"], unit="step", disable=not shared.logging.progress_bar, dynamic_ncols=True)
     while counters["steps"] < total:
+        searching = counters["steps"] < warmup and shared.collector.warmup_policy == "search"
+        labelling = label_every and counters["steps"] >= warmup and (counters["steps"] - warmup) % label_every == 0
+        if searching or labelling:
+            labels = np.stack([oracle(None) for oracle in oracles])
+            demonstrations.add(td["observation"], torch.as_tensor(labels, dtype=torch.float32))
         with torch.no_grad():
-            if counters["steps"] < warmup and shared.collector.warmup_policy == "uniform":
+            if searching:
+                action = labels
+            elif counters["steps"] < warmup and shared.collector.warmup_policy == "uniform":
                 action = noise.uniform()
-            elif counters["steps"] < warmup and shared.collector.warmup_policy == "search":
-                action = np.stack([oracle(None) for oracle in oracles])
             else:
                 greedy = actor(td.select("observation").unsqueeze(1))["action"].squeeze(1).numpy()
                 action = np.clip(greedy + noise.sample(), -1.0, 1.0)
@@ -327,8 +338,6 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         bar.update(1)
         if after["done"].any():
             bar.set_postfix(completion=f"{np.mean([sum(r) / max(len(r), 1) for r in recent]):.2f}", refresh=False)
-        if counters["steps"] == warmup:
-            demonstrations = buffer.sizes.clone()
         if counters["steps"] >= warmup and int(buffer.sizes.min()) >= shared.optim.batch_size:
             beta = shared.optim.priority_beta + (1 - shared.optim.priority_beta) * counters["steps"] / total
             for _ in range(shared.optim.updates_per_step):
@@ -339,7 +348,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                     batch = mirror_transitions(batch, shared.optim.mirror_share, *mirror, buffer.generator)
                 cloned = None
                 if shared.optim.bc_weight and update_actor:
-                    cloned = buffer.sample_first(demonstrations, shared.optim.batch_size)
+                    cloned = demonstrations.sample(shared.optim.batch_size, buffer.generator)
                 try:
                     critic_loss, actor_loss, td_error = td3_update(
                         batch, loss, critic_optim, actor_optim, target_updater, update_actor,
