@@ -257,6 +257,16 @@ def test_mirrored_transitions_swap_sides_and_keep_their_rewards():
         TrainConfig(optim=OptimConfig(mirror_share=-0.1))
 
 
+def _assert_resumes_exactly(config, folder, whole):
+    """config(150) trained into folder and resumed to config(200) ends with whole's counters and losses, to the bit."""
+    train_population([config(150)], [folder])
+    train_population([config(200)], [folder], resume=True)
+    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(folder, 200))
+    assert resumed["counters"] == whole["counters"]
+    for key, value in whole["loss"].items():
+        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
+
+
 def test_the_search_warm_up_fills_the_replay_with_the_oracles_laps_in_the_kinematic_model_only(tmp_path):
     def config(steps):
         return TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20,
@@ -271,12 +281,7 @@ def test_the_search_warm_up_fills_the_replay_with_the_oracles_laps_in_the_kinema
     # a run cut after the warm-up resumes cloning the same ones, exactly.
     whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))
     assert whole["counters"]["demonstrations"] == 80
-    train_population([config(150)], [tmp_path / "cut"])
-    train_population([config(200)], [tmp_path / "cut"], resume=True)
-    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "cut", 200))
-    assert resumed["counters"] == whole["counters"]
-    for key, value in whole["loss"].items():
-        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
+    _assert_resumes_exactly(config, tmp_path / "cut", whole)
     with pytest.raises(ValueError, match="not 'kinematic'"):
         TrainConfig(collector=CollectorConfig(warmup_policy="search"))
 
@@ -347,12 +352,7 @@ def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exac
     assert set(labels["action"].reshape(-1).tolist()) <= {-1.0, -0.5, 0.0, 0.5, 1.0}
     whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))
     assert whole["counters"]["demonstrations"] == 6
-    train_population([config(150)], [tmp_path / "cut"])
-    train_population([config(200)], [tmp_path / "cut"], resume=True)
-    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "cut", 200))
-    assert resumed["counters"] == whole["counters"]
-    for key, value in whole["loss"].items():
-        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
+    _assert_resumes_exactly(config, tmp_path / "cut", whole)
 
 
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():
