@@ -165,13 +165,15 @@ def test_preset_changes_apply_to_a_baseline_and_on_top_of_a_runs_own(run_dir, tm
 
 
 def test_the_search_oracle_passes_squares_pure_pursuit_hits_and_predicts_only_the_kinematic_model():
-    """The oracle knows the squares and predicts exactly: where pure pursuit alone meets a square, it drives round."""
+    """The oracle knows the squares and predicts exactly: where pure pursuit alone meets a square, it drives round,
+    also knowing only the squares in the range finder's reach."""
     longer = (("lookahead", 1.75), ("speed_scale", 0.85))
     outcomes = {}
-    for agent in ("pure_pursuit", "search"):
+    for agent in ("pure_pursuit", "search", "search_in_sight"):
         evaluator = benchmark.Evaluator(benchmark.Setup(agent, "oval_small", "kinematic", True, 0, preset_changes=longer))
         outcomes[agent] = [evaluator.episode(i).outcome for i in (0, 1)]
-    assert outcomes == {"pure_pursuit": ["crashed", "crashed"], "search": ["completed", "completed"]}
+    assert outcomes == {"pure_pursuit": ["crashed", "crashed"], "search": ["completed", "completed"],
+                        "search_in_sight": ["completed", "completed"]}
     with pytest.raises(ValueError, match="race it with --simulator kinematic, not 'mujoco'"):
         benchmark.Setup("search", "oval_small", "mujoco", True, 0)
 

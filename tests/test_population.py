@@ -333,6 +333,8 @@ def test_behaviour_cloning_needs_demonstrations_and_labels_need_the_kinematic_mo
         TrainConfig(collector=CollectorConfig(label_every=10), optim=OptimConfig(bc_weight=1.0))
     with pytest.raises(ValueError, match="label_every must be >= 0"):
         TrainConfig(collector=CollectorConfig(label_every=-1))
+    with pytest.raises(ValueError, match="oracle_in_sight limits the search oracle's knowledge"):
+        TrainConfig(collector=CollectorConfig(oracle_in_sight=True))
 
 
 def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exactly(tmp_path):

@@ -1,5 +1,6 @@
 """The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
-`search` (an oracle that knows the obstacles: planners.search), or a training run directory, optionally
+`search` (an oracle that knows the obstacles: planners.search; `search_in_sight` knows those within the range
+finder's reach), or a training run directory, optionally
 `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically. Every agent acts at the
 planner rate (every `SimConfig.planner_every` control steps).
 """
@@ -19,7 +20,7 @@ from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
-ORACLES = ("search",)
+ORACLES = ("search", "search_in_sight")
 """Agent names that act through the modification planner without a training run, by predicting the future."""
 ACTING = ("actor", "critic", "target")
 """How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or

@@ -190,7 +190,7 @@ class Evaluator:
         task, self.sim = self.env.task, self.env.physics.sim
         self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
         if spec.name in ORACLES:
-            self.policy = SearchPolicy(self.env)
+            self.policy = SearchPolicy(self.env, in_sight=spec.name == "search_in_sight")
         elif spec.run_dir is None:
             task.planner = Baseline(spec.name, task.planner)
             self.policy = lambda observation: np.zeros(1, np.float32)

@@ -7,12 +7,15 @@ the one that corrects the path follower least among those (the path follower alo
 In the kinematic simulator the prediction is exact, so every lap it completes is one that the action, the path
 follower, the speed rule and the 0.1 s between decisions allow: with the squares known instead of seen, its
 completion is a lower bound on the best any policy could do through this interface (a finer search may do better).
+Knowing only the squares within the range finder's reach (`in_sight`), it plans with what the agent could see
+from where it is: a teacher whose actions follow from the agent's inputs.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 
 import numpy as np
 
@@ -30,7 +33,7 @@ HORIZON = 20
 class SearchPolicy:
     """The action of the best predicted plan for the state of `env` (a kinematic task), replanned every decision."""
 
-    def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON):
+    def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON, in_sight: bool = False):
         sim = env.physics.sim
         if not isinstance(sim, KinematicSim):
             raise ValueError(f"the search oracle predicts with the kinematic model; its task's simulator is "
@@ -38,6 +41,7 @@ class SearchPolicy:
         if min(segments, default=1) < 1 or sum(segments) > horizon:
             raise ValueError(f"segments must be >= 1 decision and fit in horizon={horizon}, got {list(segments)}")
         self.env = env
+        self.sight = sim.config.max_range if in_sight else math.inf  # metres from the car within which squares are known
         # Smallest changes first: a tie between plans goes to the one that corrects the path follower least.
         sequences = sorted(itertools.product(corrections, repeat=len(segments)), key=lambda c: sum(map(abs, c)))
         self.plans = np.zeros((len(sequences), horizon))
@@ -60,8 +64,9 @@ class SearchPolicy:
         """Decisions (len(plans),) each plan keeps copies of the task's car clear of walls and squares."""
         task, state = self.env.task, self.env.physics.state
         planner = task.planner
-        predicted = cars.reset(poses=state.pose, obstacles=task.obstacle_positions,
-                               motion=(state.speed, state.steering))
+        squares = task.obstacle_positions
+        squares = squares[np.hypot(*(squares[:, :2] - state.pose[:2]).T) <= self.sight]
+        predicted = cars.reset(poses=state.pose, obstacles=squares, motion=(state.speed, state.steering))
         clear = np.zeros(len(plans), dtype=np.int64)
         for actions in plans.T:
             now = [predicted.car(i) for i in range(len(plans))]

@@ -97,6 +97,9 @@ class CollectorConfig:
     label_every: int = 0
     """Steps between the search oracle's labels of every member's own state after the warm-up, demonstrations for
     optim.bc_weight on the states the actor drives into (DAgger, Ross et al. 2011; kinematic only); 0: none."""
+    oracle_in_sight: bool = False
+    """The search oracle of the warm-up and the labels knows only the squares within the range finder's reach of
+    the car, which the agent could see, instead of all of the lap's: a teacher the actor can follow from its inputs."""
 
 
 @dataclasses.dataclass
@@ -243,6 +246,9 @@ class TrainConfig:
             raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search oracle's demonstrations: it needs "
                              f"collector.warmup_policy 'search' with warmup_steps > 0 (got {self.collector.warmup_policy!r}, "
                              f"{self.collector.warmup_steps}) or collector.label_every > 0")
+        if self.collector.oracle_in_sight and not (self.collector.warmup_policy == "search" or self.collector.label_every):
+            raise ValueError("collector.oracle_in_sight limits the search oracle's knowledge: it needs "
+                             "collector.warmup_policy 'search' or collector.label_every > 0")
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
                              "behaviour-cloning term: it needs optim.bc_weight > 0")

@@ -208,7 +208,9 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
     mirror = mirror_layout(obs_dim)
     label_every = shared.collector.label_every
-    oracles = [SearchPolicy(member) for member in env.envs] if shared.collector.warmup_policy == "search" or label_every else []
+    oracles = []
+    if shared.collector.warmup_policy == "search" or label_every:
+        oracles = [SearchPolicy(member, in_sight=shared.collector.oracle_in_sight) for member in env.envs]
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
