@@ -68,10 +68,15 @@ class SearchPolicy:
         squares = squares[np.hypot(*(squares[:, :2] - state.pose[:2]).T) <= self.sight]
         predicted = cars.reset(poses=state.pose, obstacles=squares, motion=(state.speed, state.steering))
         clear = np.zeros(len(plans), dtype=np.int64)
+        references = np.zeros((len(plans), 2))
         for actions in plans.T:
-            now = [predicted.car(i) for i in range(len(plans))]
-            references = np.array([planner.references(planner.follow(car), action, car)
-                                   for car, action in zip(now, actions)])
+            # A stopped copy stays where it stopped whatever its references: only the others are planned for.
+            going = np.flatnonzero(~(predicted.crashed | predicted.physics_failure))
+            if not len(going):
+                break
+            for i in going:
+                car = predicted.car(i)
+                references[i] = planner.references(planner.follow(car), actions[i], car)
             predicted = cars.step(references[:, 0], references[:, 1], n_steps=cars.config.planner_every)
             clear += ~(predicted.crashed | predicted.physics_failure)
         return clear
