@@ -41,7 +41,7 @@ class SearchPolicy:
         if min(segments, default=1) < 1 or sum(segments) > horizon:
             raise ValueError(f"segments must be >= 1 decision and fit in horizon={horizon}, got {list(segments)}")
         self.env = env
-        self.sight = sim.config.max_range if in_sight else math.inf  # metres from the car within which squares are known
+        self.sight = sim.config.max_range if in_sight else math.inf  # metres from the car to the squares it knows
         # Smallest changes first: a tie between plans goes to the one that corrects the path follower least.
         sequences = sorted(itertools.product(corrections, repeat=len(segments)), key=lambda c: sum(map(abs, c)))
         self.plans = np.zeros((len(sequences), horizon))

@@ -232,6 +232,7 @@ class TrainConfig:
             raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
         if self.collector.warmup_policy not in WARMUP_POLICIES:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
+        oracle = self.collector.warmup_policy == "search" or self.collector.label_every > 0
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
@@ -243,10 +244,10 @@ class TrainConfig:
         if self.optim.bc_weight < 0:
             raise ValueError(f"optim.bc_weight must be >= 0, got {self.optim.bc_weight}")
         if self.optim.bc_weight and not (searching or self.collector.label_every):
-            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search oracle's demonstrations: it needs "
-                             f"collector.warmup_policy 'search' with warmup_steps > 0 (got {self.collector.warmup_policy!r}, "
-                             f"{self.collector.warmup_steps}) or collector.label_every > 0")
-        if self.collector.oracle_in_sight and not (self.collector.warmup_policy == "search" or self.collector.label_every):
+            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search oracle's demonstrations: it "
+                             f"needs collector.warmup_policy 'search' with warmup_steps > 0 (got "
+                             f"{self.collector.warmup_policy!r}, {self.collector.warmup_steps}) or collector.label_every > 0")
+        if self.collector.oracle_in_sight and not oracle:
             raise ValueError("collector.oracle_in_sight limits the search oracle's knowledge: it needs "
                              "collector.warmup_policy 'search' or collector.label_every > 0")
         if self.collector.label_every and not self.optim.bc_weight:
