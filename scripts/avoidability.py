@@ -6,9 +6,12 @@ its last) over --laps laps of it, counting how they end: a lap, a crash into a s
 through (one to swerve round), into a square beside the line, into a wall; and how many of the square crashes
 came passing the square on its side with less room (square_narrower_side); of the wall crashes, how many came
 while passing a square (wall_passing_square), and how many of those on its narrower side (wall_narrower_side).
+--teacher search|search_in_sight races the laps again with that oracle labelling every decision, and reports how
+closely the agent follows it (`evaluation.agreement`: DAgger's check of a pupil on its own laps).
 
     python scripts/avoidability.py --track ../shared/maps/porto/porto.yaml [--episodes 1000] [--num-beams 10 20]
     python scripts/avoidability.py --agent results/ablation/runs/ou03/cth_mincurve/seed_0 --laps 200
+    python scripts/avoidability.py --agent RUN_DIR --laps 20 --episodes 20 --teacher search_in_sight
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
-from f1tenth_mj.evaluation.agents import run_track
+from f1tenth_mj.evaluation.agents import ORACLES, run_track
+from f1tenth_mj.evaluation.agreement import oracle_agreement
 from f1tenth_mj.evaluation.avoidability import avoidability, crash_causes
 from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
 from f1tenth_mj.presets import PRESETS
@@ -43,8 +47,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--agent", default=None, metavar="RUN_DIR[:STEP]",
                         help="a training run whose task is judged and whose checkpoint races --laps laps of it")
     parser.add_argument("--laps", type=cli_errors.positive_int, default=200, help="laps the --agent races")
+    parser.add_argument("--teacher", default=None, choices=ORACLES,
+                        help="an oracle that labels every decision of the --agent's laps (kinematic runs only)")
     args = parser.parse_args(argv)
     with cli_errors.usage(parser):
+        if args.teacher is not None and args.agent is None:
+            raise ValueError(f"--teacher {args.teacher} labels an agent's laps: give --agent RUN_DIR[:STEP]")
         if args.agent is not None:
             args.run, args.step = _run_checkpoint(args.agent)
             env = json.loads((args.run / "config.json").read_text())["env"]
@@ -52,6 +60,9 @@ def main(argv: list[str] | None = None) -> None:
             args.track = run_track(args.run, env["track"])
             args.simulator = env["simulator"]
             args.num_beams = [env["num_beams"]] if env.get("num_beams") else None
+            if args.teacher is not None and args.simulator != "kinematic":
+                raise ValueError(f"--teacher {args.teacher} predicts with the kinematic model; {args.run} races in "
+                                 f"{args.simulator!r}")
         args.track = track_argument(args.track, args.maps_dir)
         load_course(str(args.track))
     results = [avoidability(args.task, args.track, args.preset, args.episodes, args.seed, beams)
@@ -65,6 +76,8 @@ def main(argv: list[str] | None = None) -> None:
         evaluator = Evaluator(Setup(f"{args.run}:{args.step}", str(args.track), args.simulator, True, args.seed))
         causes = crash_causes(evaluator, args.laps)
         summary.update(agent=str(args.run), step=args.step, laps=args.laps, endings=causes)
+        if args.teacher is not None:
+            summary[args.teacher] = oracle_agreement(evaluator, args.laps, in_sight=args.teacher == "search_in_sight")
     print(json.dumps(summary))
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.evaluation import benchmark
+from f1tenth_mj.evaluation.agreement import oracle_agreement
 from f1tenth_mj.evaluation.avoidability import (CRASH_CAUSES, Sight, clearing_shift, crash_causes, side_gaps,
                                                 square_alongside, swerve_travel)
 from f1tenth_mj.sim.base import SimConfig
@@ -94,3 +95,14 @@ def test_a_square_is_alongside_from_just_behind_the_car_to_a_little_ahead_of_it_
     assert square_alongside(centre, car, [at(12.0), at(9.0)]) is None  # too far ahead, already passed
     assert square_alongside(centre, at(-0.5)[:2], [at(0.5)]) == 0  # across the start line
     assert square_alongside(centre, car, []) is None
+
+
+def test_the_oracle_as_its_own_pupil_agrees_with_every_label_it_gives():
+    """Each decision is labelled on the state the agent acts in: the oracle driving agrees with itself exactly."""
+    setup = benchmark.Setup("search", "oval_small", "kinematic", True, 0,
+                            preset_changes=(("lookahead", 1.75), ("speed_scale", 0.85)))
+    agreement = oracle_agreement(benchmark.Evaluator(setup), 2)
+    assert agreement["completed"] == 2 and agreement["decisions"] > 100
+    assert 0 < agreement["oracle_corrects"] < 1  # it swerves round the squares pure pursuit meets, and only then
+    assert agreement["same_side"] == 1.0 and agreement["distance_where_correcting"] == 0.0
+    assert agreement["action_where_not"] == 0.0
