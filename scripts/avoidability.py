@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
         causes = crash_causes(evaluator, args.laps)
         summary.update(agent=str(args.run), step=args.step, laps=args.laps, endings=causes)
         if args.teacher is not None:
-            summary[args.teacher] = oracle_agreement(evaluator, args.laps, in_sight=args.teacher == "search_in_sight")
+            summary[args.teacher] = oracle_agreement(evaluator, args.laps, args.teacher)
     print(json.dumps(summary))
 
 

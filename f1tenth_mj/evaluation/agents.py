@@ -14,6 +14,7 @@ from pathlib import Path
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
+from f1tenth_mj.planners.search import SearchPolicy
 from f1tenth_mj.presets import Preset
 from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
@@ -26,6 +27,13 @@ ACTING = ("actor", "critic", "target")
 """How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or
 by its target actor (TD3's Polyak average of the actor)."""
 
+
+
+def make_oracle(name: str, env) -> SearchPolicy:
+    """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
+    if name not in ORACLES:
+        raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
+    return SearchPolicy(env, in_sight=name == "search_in_sight")
 
 def run_track(run_dir, track: str) -> str:
     """A run's track (its config.json's) as load_course takes it from the working directory: a protocol's runs

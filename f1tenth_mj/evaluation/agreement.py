@@ -6,15 +6,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from f1tenth_mj.planners.search import SearchPolicy
+from f1tenth_mj.evaluation.agents import make_oracle
 
 
-def oracle_agreement(evaluator, laps: int, in_sight: bool = False) -> dict[str, float | int]:
+def oracle_agreement(evaluator, laps: int, teacher: str = "search") -> dict[str, float | int]:
     """Episodes 0..laps-1 of a benchmark evaluation (`benchmark.Evaluator`) with every decision labelled by the
-    oracle (knowing only the squares in the range finder's reach with in_sight): the laps completed, the share of
-    decisions the oracle corrects, the share of those the agent takes to the same side, the agent's mean distance
-    to the oracle's action on them, and the agent's mean |action| where the oracle corrects nothing."""
-    oracle = SearchPolicy(evaluator.env, in_sight=in_sight)
+    oracle `teacher` (one of agents.ORACLES): the laps completed, the share of decisions the oracle corrects, the
+    share of those the agent takes to the same side, the agent's mean distance to the oracle's action on them, and
+    the agent's mean |action| where the oracle corrects nothing."""
+    oracle = make_oracle(teacher, evaluator.env)
     agent, pairs = evaluator.policy, []
 
     def labelled(observation):

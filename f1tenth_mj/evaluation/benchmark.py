@@ -20,8 +20,7 @@ import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
-from f1tenth_mj.evaluation.agents import ACTING, ORACLES, AgentSpec, Baseline, beams_read
-from f1tenth_mj.planners.search import SearchPolicy
+from f1tenth_mj.evaluation.agents import ACTING, ORACLES, AgentSpec, Baseline, beams_read, make_oracle
 from f1tenth_mj.presets import PRESETS, get_preset
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig
@@ -190,7 +189,7 @@ class Evaluator:
         task, self.sim = self.env.task, self.env.physics.sim
         self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
         if spec.name in ORACLES:
-            self.policy = SearchPolicy(self.env, in_sight=spec.name == "search_in_sight")
+            self.policy = make_oracle(spec.name, self.env)
         elif spec.run_dir is None:
             task.planner = Baseline(spec.name, task.planner)
             self.policy = lambda observation: np.zeros(1, np.float32)
