@@ -26,6 +26,7 @@ from f1tenth_mj.planners.waypoint_follower import WaypointFollower, Waypoints
 from f1tenth_mj.presets import DEFAULT_PRESET, Preset, get_preset
 from f1tenth_mj.sim import make_simulator
 from f1tenth_mj.sim.base import SimConfig, SimState, Simulator
+from f1tenth_mj.sim.laps import arc_step
 from f1tenth_mj.sim.obstacles import check_capacity, sample_obstacles, sample_waypoint_obstacles
 from f1tenth_mj.track import Track, load_track
 from f1tenth_mj.vehicle import VehicleParams
@@ -38,6 +39,14 @@ REFERENCES = ("centerline", "mincurve")
 
 OUTCOMES = ("completed", "crashed", "timeout", "physics_failure")
 """How an episode ends; exactly one per episode."""
+
+PRIVILEGED_SQUARES = 2
+"""Squares ahead a privileged critic is told of (`RacingTask.privileged_observation`)."""
+PRIVILEGED_WINDOW = (-0.5, 6.0)
+"""Where (m along the center line, ahead of the car's centre) a square must lie to be told of: from the one the
+car is passing to those about a second ahead at the line's speed."""
+PRIVILEGED_DIM = 2 + 5 * PRIVILEGED_SQUARES
+"""Entries of a privileged observation."""
 
 
 def episode_outcome(observation) -> str:
@@ -205,6 +214,7 @@ class RacingTask(base.Task):
         self.preset = preset
         self.waypoints = waypoints
         self.obstacle_positions = np.zeros((0, 3))
+        self._squares_across = np.zeros((0, 4))
         self._noise = None
         self._follower_refs = (0.0, 0.0)
         self._steering_ref = 0.0
@@ -239,6 +249,7 @@ class RacingTask(base.Task):
             # Its own generator, so that an episode's length does not shift the next episodes' draws.
             self._noise = np.random.default_rng(self.random.randint(0, 2**31 - 1))
         state = physics.sim.reset(pose=self.start_pose, obstacles=self.obstacle_positions)
+        self._squares_across = self._across(self.obstacle_positions, physics.sim.config.obstacle_size)
         self._follower_refs = self.planner.follow(state)
         self._steering_ref = 0.0
         self._s_before = self._reference_s(state)
@@ -281,6 +292,36 @@ class RacingTask(base.Task):
         for key in STATUS_KEYS:
             observation[key] = finite32([status[key]])
         return observation
+
+    def privileged_observation(self, physics: RacingPhysics) -> np.ndarray:
+        """What a privileged critic reads beside the policy vector, in training only (no policy is given it): the
+        car's offset from the center line (m, left positive) and its heading off the line (rad), then for each of
+        the PRIVILEGED_SQUARES nearest squares within PRIVILEGED_WINDOW ahead along the center line, nearest
+        first, (metres ahead / max_range, its offset less the car's (m), the free width on its left and on its
+        right (m), 1); zeros for a square not there. float32 (PRIVILEGED_DIM,)."""
+        state, track = physics.state, self.course.track
+        car = track.centerline.project(state.pose[:2])
+        out = np.zeros(PRIVILEGED_DIM, np.float32)
+        out[:2] = car.offset, np.angle(np.exp(1j * (state.pose[2] - car.heading)))
+        if len(self._squares_across):
+            s, offset, gaps = self._squares_across[:, 0], self._squares_across[:, 1], self._squares_across[:, 2:]
+            ahead = arc_step(float(car.s), s, track.length)
+            told = np.flatnonzero((ahead >= PRIVILEGED_WINDOW[0]) & (ahead <= PRIVILEGED_WINDOW[1]))
+            told = told[np.argsort(ahead[told])][:PRIVILEGED_SQUARES]
+            rows = np.column_stack([ahead[told] / physics.sim.config.max_range, offset[told] - car.offset,
+                                    gaps[told], np.ones(len(told))])
+            out[2 : 2 + rows.size] = rows.ravel()
+        return out
+
+    def _across(self, squares: np.ndarray, size: float) -> np.ndarray:
+        """(K, 4) of squares (K, 3): each one's arc length and offset on the center line, and the free width
+        beside it on its left and on its right (m)."""
+        if len(squares) == 0:
+            return np.zeros((0, 4))
+        track = self.course.track
+        at = track.centerline.project(np.asarray(squares, np.float64)[:, :2])
+        w_left, w_right = track.width_at(at.s)
+        return np.column_stack([at.s, at.offset, w_left - (at.offset + size / 2), w_right + (at.offset - size / 2)])
 
     def get_reward(self, physics: RacingPhysics) -> float:
         state = physics.state

@@ -110,6 +110,11 @@ class AgentSpec:
         return dict(task=env["task"], track=env["track"], simulator=env["simulator"],
                     hidden_sizes=list(network["hidden_sizes"]), activation=network["activation"])
 
+    @property
+    def privileged_critic(self) -> bool:
+        """Whether the run's critics read a privileged observation (its actor never does)."""
+        return bool(self._config()["network"].get("privileged_critic", False))
+
     def track(self) -> str:
         """The run's track as load_course takes it from the working directory (run_track)."""
         return run_track(self.run_dir, self.run_meta()["track"])

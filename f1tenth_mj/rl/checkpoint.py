@@ -207,7 +207,8 @@ def _load_for_acting(path: Path, expected_meta: Mapping[str, Any] | None) -> tup
     meta = state["meta"]
     # Checkpoints written before the option existed have critics without layer norm.
     return state, meta, NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"],
-                                      critic_layer_norm=meta.get("critic_layer_norm", False))
+                                      critic_layer_norm=meta.get("critic_layer_norm", False),
+                                      privileged_critic=meta.get("privileged_critic", False))
 
 
 class CriticPolicy:
@@ -235,6 +236,9 @@ def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     """The CriticPolicy of a checkpoint file (identity checked as load_checkpoint): its twin critics, stacked as
     the population networks stack members."""
     state, meta, network = _load_for_acting(path, expected_meta)
+    if network.privileged_critic:
+        raise ValueError(f"checkpoint {path} has privileged critics, which read what no evaluation gives them: "
+                         "its critics cannot act; evaluate its actor")
     critic = make_population_critic(2, meta["obs_dim"], meta["action_dim"], network)
     prefix = "qvalue_network_params."
     critic.load_state_dict({key[len(prefix):]: value for key, value in state["loss"].items() if key.startswith(prefix)})
@@ -255,10 +259,12 @@ def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     state, meta, network = _load_for_acting(path, expected_meta)
     actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
     prefix = "target_actor_network_params."
-    target = {key[len(prefix):]: value for key, value in state["loss"].items() if key.startswith(prefix)}
-    # A population member's layers are stored as the stacked networks hold them: weight (in, out), bias (1, out);
-    # the action bounds are the actor's own.
-    layers = {key: target[key].T if key.endswith(".weight") else target[key].reshape(value.shape)
-              for key, value in actor.state_dict().items() if key.endswith((".weight", ".bias"))}
-    actor.load_state_dict({**actor.state_dict(), **layers})
+    target = [value for key, value in state["loss"].items() if key.startswith(prefix) and key.endswith((".weight", ".bias"))]
+    # A population member's layers are stored as the stacked networks hold them, weight (in, out) and bias (1, out),
+    # in the actor's layer order (their names depend on what reads the observation first).
+    linears = [module for module in actor.modules() if isinstance(module, torch.nn.Linear)]
+    with torch.no_grad():
+        for linear, weight, bias in zip(linears, target[0::2], target[1::2], strict=True):
+            linear.weight.copy_(weight.T)
+            linear.bias.copy_(bias.reshape(-1))
     return Policy(actor, meta)

@@ -121,6 +121,10 @@ class NetworkConfig:
     critic_layer_norm: bool = False
     """Normalise each hidden layer of the critics before its activation (LayerNorm without a learned scale or
     shift); the actors are unchanged."""
+    privileged_critic: bool = False
+    """The critics also read what the range finder may not show, the car's place across the track and the next
+    squares' places and side gaps (`envs.RacingTask.privileged_observation`): an asymmetric actor-critic (Pinto et
+    al. 2018). Training only: the actors, and so every evaluation, read the policy vector alone."""
     init_from: str = ""
     """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) a new run starts from instead of
     freshly drawn ones (a population folder: each member its own task and seed's run there); "" for none."""
@@ -253,6 +257,9 @@ class TrainConfig:
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
                              "behaviour-cloning term: it needs optim.bc_weight > 0")
+        if self.network.privileged_critic and self.optim.mirror_share:
+            raise ValueError(f"optim.mirror_share {self.optim.mirror_share} mirrors the policy vector only; "
+                             "network.privileged_critic's inputs have no mirror image: use one or the other")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:

@@ -20,6 +20,7 @@ from torchrl.data import Bounded
 from torchrl.modules import TanhModule
 from torchrl.objectives import TD3Loss
 
+from f1tenth_mj.envs import PRIVILEGED_DIM
 from f1tenth_mj.rl.config import NetworkConfig
 
 ACTIVATION_CLASSES = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
@@ -58,6 +59,18 @@ class EnsembleMLP(nn.Sequential):
         super().__init__(*layers)
 
 
+class _Leading(nn.Module):
+    """The first `entries` features of its input: with a privileged critic, the policy vector of the
+    "observation" the critics read whole."""
+
+    def __init__(self, entries: int):
+        super().__init__()
+        self.entries = entries
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., : self.entries]
+
+
 class _ConcatInputs(nn.Module):
     """Concatenates its inputs on the feature axis before the network (the critic reads action and observation)."""
 
@@ -70,17 +83,28 @@ class _ConcatInputs(nn.Module):
 
 
 def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
-    """The actors of a population: EnsembleMLP on "observation", tanh into the action box [-1, 1]."""
+    """The actors of a population: EnsembleMLP on "observation" (its first obs_dim entries, with a privileged
+    critic), tanh into the action box [-1, 1]."""
     spec = Bounded(-1.0, 1.0, shape=(action_dim,))
+    net = EnsembleMLP(members, obs_dim, action_dim, cfg)
+    if cfg.privileged_critic:
+        net = nn.Sequential(_Leading(obs_dim), net)
     return TensorDictSequential(
-        TensorDictModule(EnsembleMLP(members, obs_dim, action_dim, cfg), in_keys=["observation"], out_keys=["param"]),
+        TensorDictModule(net, in_keys=["observation"], out_keys=["param"]),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),
     )
 
 
+def critic_width(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> int:
+    """Entries a critic reads: the action and the policy vector, and with cfg.privileged_critic the privileged
+    observation after it."""
+    return action_dim + obs_dim + (PRIVILEGED_DIM if cfg.privileged_critic else 0)
+
+
 def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictModule:
     """The Q networks of a population: EnsembleMLP on (action, observation) into "state_action_value"."""
-    net = _ConcatInputs(EnsembleMLP(members, obs_dim + action_dim, 1, cfg, layer_norm=cfg.critic_layer_norm))
+    net = _ConcatInputs(EnsembleMLP(members, critic_width(obs_dim, action_dim, cfg), 1, cfg,
+                                    layer_norm=cfg.critic_layer_norm))
     return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
 
 

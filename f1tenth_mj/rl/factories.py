@@ -35,6 +35,7 @@ from f1tenth_mj.rl.ensemble import (
     ACTIVATION_CLASSES,
     PopulationTD3Loss,
     make_population_actor,
+    critic_width,
     make_population_critic,
     set_member,
 )
@@ -91,10 +92,11 @@ def make_environment(cfg: EnvConfig, first_episode: int = 0) -> TransformedEnv:
     return wrap_environment(dm_env, seed=cfg.seed, first_episode=first_episode)
 
 
-def make_population_env(cfgs: Sequence[EnvConfig], first_episodes: Sequence[int]):
-    """The members' tasks (tasks.load) as one TorchRL env of batch size (members,)."""
+def make_population_env(cfgs: Sequence[EnvConfig], first_episodes: Sequence[int], privileged: bool = False):
+    """The members' tasks (tasks.load) as one TorchRL env of batch size (members,); with `privileged`, each
+    observation is the policy vector followed by the privileged observation."""
     envs = [tasks.load(c.task, **c.task_options()) for c in cfgs]
-    return PopulationEnv(envs, [c.seed for c in cfgs], first_episodes)
+    return PopulationEnv(envs, [c.seed for c in cfgs], first_episodes, privileged=privileged)
 
 
 def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
@@ -119,7 +121,7 @@ def make_critic(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> ValueOpera
         norm = dict(norm_class=nn.LayerNorm,
                     norm_kwargs=[dict(normalized_shape=n, elementwise_affine=False) for n in cfg.hidden_sizes])
     net = MLP(
-        in_features=obs_dim + action_dim,
+        in_features=critic_width(obs_dim, action_dim, cfg),
         out_features=1,
         num_cells=list(cfg.hidden_sizes),
         activation_class=ACTIVATION_CLASSES[cfg.activation],

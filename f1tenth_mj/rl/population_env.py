@@ -4,7 +4,9 @@ The tasks are the reference (`tasks.load`), so a member sees exactly the transit
 this env only stacks them (batch size (members,)) and reads the policy inputs in `POLICY_KEYS` order, without
 the per-call cost of DMControlWrapper and its transforms. Each member's episode k is seeded from
 (seed, k), as `factories.EpisodeSeededWrapper` seeds a single task, so an episode starts the same way whatever
-ran before it; a member's running episode is rebuilt on resume by replaying its actions (`restore`).
+ran before it; a member's running episode is rebuilt on resume by replaying its actions (`restore`). With
+`privileged`, each member's `RacingTask.privileged_observation` follows its policy vector in "observation", for
+critics that are told what the range finder may not show (the actors read the policy vector alone).
 """
 
 from __future__ import annotations
@@ -19,14 +21,15 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from f1tenth_mj.envs import STATUS_KEYS, reseed
+from f1tenth_mj.envs import PRIVILEGED_DIM, STATUS_KEYS, reseed
 from f1tenth_mj.planners.modification import policy_vector
 
 
 class PopulationEnv(EnvBase):
     """Members' dm_control tasks stepped in lock-step; a finished member is reset by TorchRL's partial reset."""
 
-    def __init__(self, envs: Sequence[control.Environment], seeds: Sequence[int], first_episodes: Sequence[int]):
+    def __init__(self, envs: Sequence[control.Environment], seeds: Sequence[int], first_episodes: Sequence[int],
+                 privileged: bool = False):
         if not len(envs) == len(seeds) == len(first_episodes) or not envs:
             raise ValueError(f"need one seed and first episode per env, got {len(envs)} envs, {len(seeds)} seeds")
         members = len(envs)
@@ -36,8 +39,12 @@ class PopulationEnv(EnvBase):
         self.episode_actions: list[list[float]] = [[] for _ in envs]
         obs_dim = policy_vector(self.envs[0].task.get_observation(self.envs[0].physics)).size
         action_dim = self.envs[0].action_spec().shape[0]
-        self._observation = np.zeros((members, obs_dim), np.float32)
         self._status = np.zeros((members, len(STATUS_KEYS)), np.float32)
+        self.policy_dim = obs_dim  # "observation"'s leading entries: what a policy reads
+        self.privileged = privileged
+        if privileged:
+            obs_dim += PRIVILEGED_DIM
+        self._observation = np.zeros((members, obs_dim), np.float32)
         self.observation_spec = Composite(
             observation=Unbounded((members, obs_dim)),
             **{key: Unbounded((members, 1)) for key in STATUS_KEYS},
@@ -49,7 +56,9 @@ class PopulationEnv(EnvBase):
         self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(members,))
 
     def _read(self, k: int, observation) -> None:
-        self._observation[k] = policy_vector(observation)
+        self._observation[k, : self.policy_dim] = policy_vector(observation)
+        if self.privileged:
+            self._observation[k, self.policy_dim :] = self.envs[k].task.privileged_observation(self.envs[k].physics)
         self._status[k] = [observation[key][0] for key in STATUS_KEYS]
 
     def _output(self, **extra) -> TensorDictBase:

@@ -15,7 +15,10 @@ transitions (actor and target networks every `optim.policy_delay` of them), whos
 `optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them.
 With `optim.bc_weight`, each actor update also pulls the actors towards the search oracle's actions on a
 mini-batch of its demonstrations (TD3+BC's loss on them): the oracle's warm-up steps, and with
-`collector.label_every` its labels of the states each member's own actor drives into (DAgger). Each
+`collector.label_every` its labels of the states each member's own actor drives into (DAgger). With
+`network.privileged_critic`, each observation is the policy vector followed by the task's privileged
+observation (the next squares and the room beside them), which the critics read whole and the actors cut off:
+an asymmetric actor-critic, whose actors race as any other run's. Each
 member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
@@ -78,6 +81,7 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
         "hidden_sizes": list(config.network.hidden_sizes),
         "activation": config.network.activation,
         "critic_layer_norm": config.network.critic_layer_norm,
+        "privileged_critic": config.network.privileged_critic,
     }
 
 
@@ -204,8 +208,9 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             "episodes": [s["counters"]["episodes"] for s in states],
         }
 
-    env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"])
-    obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    privileged = shared.network.privileged_critic
+    env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"], privileged=privileged)
+    obs_dim, action_dim = env.policy_dim, env.action_spec.shape[-1]
     mirror = mirror_layout(obs_dim)
     label_every = shared.collector.label_every
     oracles = []
@@ -232,6 +237,10 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                                        {key: metas[k][key] for key in shape})
             for k, c in enumerate(configs)
         ]  # fmt: skip
+        for start, source in zip(starts, (c.network.init_from for c in configs)):
+            if start["meta"].get("privileged_critic", False) != privileged:
+                raise ValueError(f"init_from {source!r} has privileged_critic={start['meta'].get('privileged_critic', False)}, "
+                                 f"this run {privileged}: a critic starts from critics that read the same inputs")
         loss.load_state_dict(stack_loss_states([s["loss"] for s in starts]))
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
     if states is None:

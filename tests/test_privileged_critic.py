@@ -1,0 +1,129 @@
+"""The privileged critic (asymmetric actor-critic): the task tells the critics where the next squares lie and how
+much room each leaves, the actors never read it, and a privileged run trains, resumes and evaluates by its actor."""
+
+import dataclasses
+import runpy
+import sys
+
+import numpy as np
+import pytest
+import torch
+from conftest import REPO
+from tensordict import TensorDict
+
+import tasks
+from f1tenth_mj import cli_errors
+from f1tenth_mj.envs import PRIVILEGED_DIM, PRIVILEGED_SQUARES, PRIVILEGED_WINDOW
+from f1tenth_mj.rl import checkpoint
+from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
+from f1tenth_mj.rl.ensemble import member_actor_state
+from f1tenth_mj.rl.factories import make_actor, make_population_env, make_population_loss
+from f1tenth_mj.rl.train import train_population
+from f1tenth_mj.sim.laps import arc_step
+
+OBS, ACT = 14, 1
+NET = NetworkConfig(hidden_sizes=(32, 32), privileged_critic=True)
+
+
+def test_the_privileged_observation_tells_the_nearest_squares_ahead_and_the_room_beside_each():
+    env = tasks.load("cth_mincurve", track="oval_small", simulator="kinematic", obstacles=True, seed=2)
+    env.reset()
+    track, size = env.task.course.track, env.physics.sim.config.obstacle_size
+    squares = np.asarray(env.task.obstacle_positions)[:, :2]
+    at = track.centerline.project(squares)
+    w_left, w_right = track.width_at(at.s)
+    told_any = False
+    for _ in range(60):  # pure pursuit alone, past the first squares
+        seen = env.task.privileged_observation(env.physics)
+        car = track.centerline.project(env.physics.state.pose[:2])
+        assert seen.shape == (PRIVILEGED_DIM,) and seen.dtype == np.float32
+        np.testing.assert_allclose(seen[0], car.offset, atol=1e-5)
+        ahead = arc_step(float(car.s), at.s, track.length)
+        inside = np.flatnonzero((ahead >= PRIVILEGED_WINDOW[0]) & (ahead <= PRIVILEGED_WINDOW[1]))
+        nearest = inside[np.argsort(ahead[inside])][:PRIVILEGED_SQUARES]
+        rows = seen[2:].reshape(PRIVILEGED_SQUARES, 5)
+        for row, k in zip(rows, nearest):
+            np.testing.assert_allclose(row, [ahead[k] / env.physics.sim.config.max_range, at.offset[k] - car.offset,
+                                             w_left[k] - at.offset[k] - size / 2, w_right[k] + at.offset[k] - size / 2, 1],
+                                       atol=1e-4)
+            # The two sides and the square fill the track's width there.
+            np.testing.assert_allclose(row[2] + row[3] + size, w_left[k] + w_right[k], atol=1e-4)
+        assert not rows[len(nearest):].any()  # no square there: zeros, flag included
+        told_any |= len(nearest) > 0
+        if env.step(np.zeros(1)).last():
+            break
+    assert told_any
+
+    clear = tasks.load("cth_mincurve", track="oval_small", simulator="kinematic", obstacles=False, seed=2)
+    clear.reset()
+    assert not clear.task.privileged_observation(clear.physics)[2:].any()
+
+
+def test_the_critics_read_the_privileged_entries_and_the_actors_do_not():
+    loss, _ = make_population_loss(OptimConfig(), NET, [3, 5], OBS, ACT)
+    g = torch.Generator().manual_seed(0)
+    observation = torch.rand(2, 8, OBS + PRIVILEGED_DIM, generator=g)
+    moved = observation.clone()
+    moved[..., OBS:] = torch.rand(2, 8, PRIVILEGED_DIM, generator=g)
+    action = torch.rand(2, 8, ACT, generator=g) * 2 - 1
+    with torch.no_grad():
+        acted = loss.actor_network(TensorDict(observation=observation, batch_size=[2, 8]))["action"]
+        torch.testing.assert_close(loss.actor_network(TensorDict(observation=moved, batch_size=[2, 8]))["action"], acted,
+                                   rtol=0, atol=0)
+        with loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+            q = [loss.qvalue_network(TensorDict(observation=o, action=action, batch_size=[2, 8]))["state_action_value"]
+                 for o in (observation, moved)]
+    assert not torch.allclose(*q)
+    # A member's saved actor, the network every evaluation loads, reads the policy vector alone and acts the same.
+    single = make_actor(OBS, ACT, NET)
+    single.load_state_dict(member_actor_state(loss, 1, single))
+    with torch.no_grad():
+        alone = single(TensorDict(observation=observation[1, :, :OBS], batch_size=[8]))["action"]
+    torch.testing.assert_close(alone, acted[1], rtol=1e-5, atol=1e-6)
+
+
+def _config(steps: int, network: NetworkConfig = NET) -> TrainConfig:
+    return TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20, obstacles=True),
+                       collector=CollectorConfig(steps=steps, warmup_steps=60, warmup_policy="actor"),
+                       network=network, optim=OptimConfig(batch_size=32, n_step=3, exploration_kind="ou"),
+                       logging=LoggingConfig(checkpoint_every=100, progress_bar=False))
+
+
+def test_a_privileged_run_stores_what_its_critics_read_resumes_exactly_and_evaluates_by_its_actor(tmp_path, capsys,
+                                                                                                  monkeypatch):
+    run, cut = tmp_path / "run", tmp_path / "cut"
+    train_population([_config(200)], [run])
+    replay = torch.load(checkpoint.replay_path(run, 200), weights_only=True)["transitions"]
+    stored = replay["observation"]
+    assert stored.shape[-1] == 24 + PRIVILEGED_DIM  # the policy vector (4 scalars, 20 beams), then the privileged
+    env = make_population_env([_config(200).env], first_episodes=[0], privileged=True)
+    torch.testing.assert_close(stored[0], env.reset()["observation"][0], rtol=0, atol=0)
+    assert stored[:, 24 + 2 + 4].any()  # a square was told of on the way
+
+    whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(run, 200))
+    assert whole["meta"]["obs_dim"] == 24 and whole["meta"]["privileged_critic"]
+    train_population([_config(150)], [cut])
+    train_population([_config(200)], [cut], resume=True)
+    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(cut, 200))
+    for key, value in whole["loss"].items():
+        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
+
+    observation = env.envs[0].reset().observation
+    for load in (checkpoint.load_policy, checkpoint.load_target_policy):  # both read the policy vector alone
+        assert load(checkpoint.checkpoint_path(run, 200))(observation).shape == (1,)
+    with pytest.raises(ValueError, match="privileged critics, which read what no evaluation gives them"):
+        checkpoint.load_critic_policy(checkpoint.checkpoint_path(run, 200))
+    monkeypatch.setattr(sys, "argv", ["evaluate.py"])
+    with pytest.raises(SystemExit) as exit_:
+        cli_errors.run(runpy.run_path(str(REPO / "scripts" / "evaluate.py"))["main"],
+                       [str(run), "--act-by", "critic", "--laps", "1", "--out", str(tmp_path / "eval")])
+    assert exit_.value.code == 2 and "has privileged critics" in capsys.readouterr().err
+
+    # Critics start only from critics that read the same inputs; mirrored batches have no privileged mirror image.
+    plain = dataclasses.replace(_config(100), network=dataclasses.replace(NET, privileged_critic=False))
+    train_population([plain], [tmp_path / "plain"])
+    starting = dataclasses.replace(NET, init_from=f"{tmp_path / 'plain'}:100")
+    with pytest.raises(ValueError, match="has privileged_critic=False, this run True"):
+        train_population([_config(100, starting)], [tmp_path / "start"])
+    with pytest.raises(ValueError, match="no mirror image"):
+        TrainConfig(network=NET, optim=OptimConfig(mirror_share=0.5))
