@@ -6,8 +6,9 @@ its last) over --laps laps of it, counting how they end: a lap, a crash into a s
 through (one to swerve round), into a square beside the line, into a wall; and how many of the square crashes
 came passing the square on its side with less room (square_narrower_side); of the wall crashes, how many came
 while passing a square (wall_passing_square), and how many of those on its narrower side (wall_narrower_side).
---teacher search|search_in_sight races the laps again with that oracle labelling every decision, and reports how
-closely the agent follows it (`evaluation.agreement`: DAgger's check of a pupil on its own laps).
+--teacher ORACLE (search, search_in_sight, search_fine, search_fine_in_sight) races the laps again with that
+oracle labelling every decision, and reports how closely the agent follows it (`evaluation.agreement`: DAgger's
+check of a pupil on its own laps).
 
     python scripts/avoidability.py --track ../shared/maps/porto/porto.yaml [--episodes 1000] [--num-beams 10 20]
     python scripts/avoidability.py --agent results/ablation/runs/ou03/cth_mincurve/seed_0 --laps 200

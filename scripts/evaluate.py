@@ -39,8 +39,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("agents", nargs="+", metavar="AGENT",
                         help="pure_pursuit, follow_the_gap, search (an oracle that knows the squares; kinematic "
-                             "only), search_in_sight (one that knows those within the range finder's reach), or a "
-                             "training run directory (RUN_DIR[:CHECKPOINT])")
+                             "only), search_in_sight (one that knows those within the range finder's reach), "
+                             "search_fine and search_fine_in_sight (the same, choosing among finer corrections), or "
+                             "a training run directory (RUN_DIR[:CHECKPOINT])")
     benchmark.add_setup_flags(parser)
     # A training run brings its own track and simulator (its config.json): --track is needed only without one.
     actions = {action.dest: action for action in parser._actions}

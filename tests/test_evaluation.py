@@ -18,6 +18,7 @@ from conftest import REPO
 
 from f1tenth_mj.evaluation import benchmark, tables
 from f1tenth_mj.evaluation.agents import AgentSpec, run_track
+from f1tenth_mj.planners.search import FINE_CORRECTIONS
 from f1tenth_mj.presets import get_preset
 from f1tenth_mj.processes import stop_pool
 
@@ -169,11 +170,14 @@ def test_the_search_oracle_passes_squares_pure_pursuit_hits_and_predicts_only_th
     also knowing only the squares in the range finder's reach."""
     longer = (("lookahead", 1.75), ("speed_scale", 0.85))
     outcomes = {}
-    for agent in ("pure_pursuit", "search", "search_in_sight"):
+    for agent in ("pure_pursuit", "search", "search_in_sight", "search_fine_in_sight"):
         evaluator = benchmark.Evaluator(benchmark.Setup(agent, "oval_small", "kinematic", True, 0, preset_changes=longer))
         outcomes[agent] = [evaluator.episode(i).outcome for i in (0, 1)]
     assert outcomes == {"pure_pursuit": ["crashed", "crashed"], "search": ["completed", "completed"],
-                        "search_in_sight": ["completed", "completed"]}
+                        "search_in_sight": ["completed", "completed"], "search_fine_in_sight": ["completed", "completed"]}
+    # The fine oracle chooses among nine corrections per segment; in sight, it knows the squares within 4 m.
+    assert len(evaluator.policy.plans) == 81 and evaluator.policy.sight == evaluator.config.max_range
+    assert set(evaluator.policy.plans[:, 0]) == set(FINE_CORRECTIONS)
     with pytest.raises(ValueError, match="race it with --simulator kinematic, not 'mujoco'"):
         benchmark.Setup("search", "oval_small", "mujoco", True, 0)
 

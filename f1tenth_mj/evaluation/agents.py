@@ -1,6 +1,7 @@
 """The agents the benchmarks evaluate alike, by name: `pure_pursuit` (the task's path follower), `follow_the_gap`,
 `search` (an oracle that knows the obstacles: planners.search; `search_in_sight` knows those within the range
-finder's reach), or a training run directory, optionally
+finder's reach; `search_fine` and `search_fine_in_sight` the same, choosing among finer corrections), or a
+training run directory, optionally
 `RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically. Every agent acts at the
 planner rate (every `SimConfig.planner_every` control steps).
 """
@@ -14,14 +15,14 @@ from pathlib import Path
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
-from f1tenth_mj.planners.search import SearchPolicy
+from f1tenth_mj.planners.search import CORRECTIONS, FINE_CORRECTIONS, SearchPolicy
 from f1tenth_mj.presets import Preset
 from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
-ORACLES = ("search", "search_in_sight")
+ORACLES = ("search", "search_in_sight", "search_fine", "search_fine_in_sight")
 """Agent names that act through the modification planner without a training run, by predicting the future."""
 ACTING = ("actor", "critic", "target")
 """How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or
@@ -33,7 +34,8 @@ def make_oracle(name: str, env) -> SearchPolicy:
     """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
     if name not in ORACLES:
         raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
-    return SearchPolicy(env, in_sight=name == "search_in_sight")
+    corrections = FINE_CORRECTIONS if name.startswith("search_fine") else CORRECTIONS
+    return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"))
 
 def run_track(run_dir, track: str) -> str:
     """A run's track (its config.json's) as load_course takes it from the working directory: a protocol's runs

@@ -23,6 +23,8 @@ from f1tenth_mj.sim.kinematic import BatchedKinematic, KinematicSim
 
 CORRECTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 """Actions (shares of the steering limit added to the path follower's) a plan's segments hold."""
+FINE_CORRECTIONS = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0)
+"""A finer set of them: 81 plans of two segments instead of 25, at about three times the cost of a decision."""
 SEGMENTS = (3, 6)
 """Decisions each segment of a plan holds its correction: one correction to swerve, another to swerve back or on
 past the next square, then none (the path follower alone) to the end of the horizon."""
