@@ -123,7 +123,7 @@ def test_a_privileged_run_stores_what_its_critics_read_resumes_exactly_and_evalu
     plain = dataclasses.replace(_config(100), network=dataclasses.replace(NET, privileged_critic=False))
     train_population([plain], [tmp_path / "plain"])
     starting = dataclasses.replace(NET, init_from=f"{tmp_path / 'plain'}:100")
-    with pytest.raises(ValueError, match="has privileged_critic=False, this run True"):
+    with pytest.raises(ValueError, match="has privileged_critic=False but this run has privileged_critic=True"):
         train_population([_config(100, starting)], [tmp_path / "start"])
     with pytest.raises(ValueError, match="no mirror image"):
         TrainConfig(network=NET, optim=OptimConfig(mirror_share=0.5))

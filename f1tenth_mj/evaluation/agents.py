@@ -29,13 +29,13 @@ ACTING = ("actor", "critic", "target")
 by its target actor (TD3's Polyak average of the actor)."""
 
 
-
 def make_oracle(name: str, env) -> SearchPolicy:
     """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
     if name not in ORACLES:
         raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
     corrections = FINE_CORRECTIONS if name.startswith("search_fine") else CORRECTIONS
     return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"))
+
 
 def run_track(run_dir, track: str) -> str:
     """A run's track (its config.json's) as load_course takes it from the working directory: a protocol's runs

@@ -38,7 +38,9 @@ DAMAGED = ".damaged"
 _STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 # The run identity a checkpoint must match to be resumed or evaluated as this run.
-META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation")
+META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic")
+META_DEFAULTS = {"privileged_critic": False}
+"""What a checkpoint written before a META_KEY existed had for it."""
 
 
 def checkpoint_path(run_dir: Path, step: int) -> Path:
@@ -143,10 +145,9 @@ def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path
     """Refuse a checkpoint of another task, track, simulator or network shape, naming both values. Only the
     META_KEYS that `expected` holds are compared (a run folder's config.json does not know obs_dim)."""
     for key in META_KEYS:
-        if key in expected and saved.get(key) != expected[key]:
-            raise ValueError(
-                f"checkpoint {path} has {key}={saved.get(key)!r} but this run has {key}={expected[key]!r}"
-            )
+        value = saved.get(key, META_DEFAULTS.get(key))
+        if key in expected and value != expected[key]:
+            raise ValueError(f"checkpoint {path} has {key}={value!r} but this run has {key}={expected[key]!r}")
 
 
 def init_source(init_from: str, task: str, seed: int) -> Path:

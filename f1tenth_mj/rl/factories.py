@@ -34,8 +34,8 @@ from f1tenth_mj.rl.population_env import PopulationEnv
 from f1tenth_mj.rl.ensemble import (
     ACTIVATION_CLASSES,
     PopulationTD3Loss,
-    make_population_actor,
     critic_width,
+    make_population_actor,
     make_population_critic,
     set_member,
 )

@@ -231,16 +231,12 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
     if states is None and shared.network.init_from:
         # Another run's networks, of this shape, on any task, track or simulator: a fine-tuning's start.
-        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation")
+        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic")
         starts = [
             checkpoint.load_checkpoint(checkpoint.init_source(shared.network.init_from, c.env.task, c.env.seed),
                                        {key: metas[k][key] for key in shape})
             for k, c in enumerate(configs)
         ]  # fmt: skip
-        for start, source in zip(starts, (c.network.init_from for c in configs)):
-            if start["meta"].get("privileged_critic", False) != privileged:
-                raise ValueError(f"init_from {source!r} has privileged_critic={start['meta'].get('privileged_critic', False)}, "
-                                 f"this run {privileged}: a critic starts from critics that read the same inputs")
         loss.load_state_dict(stack_loss_states([s["loss"] for s in starts]))
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
     if states is None:
