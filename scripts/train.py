@@ -57,14 +57,16 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, list[tuple[TrainConfig, P
 
 
 def check_env(config: TrainConfig) -> None:
-    """Fails before any work on a task, simulator, track or init_from checkpoint that does not exist."""
+    """Fails before any work on a task, simulator, track, init_from or teacher checkpoint that does not exist."""
     if config.env.task not in suite.ALL_TASKS:
         raise ValueError(f"unknown task {config.env.task!r}; registered tasks: {', '.join(suite.ALL_TASKS)}")
     if config.env.simulator not in SIMULATORS:
         raise ValueError(f"unknown simulator {config.env.simulator!r}; choose one of {', '.join(SIMULATORS)}")
     load_course(config.env.track)
     if config.network.init_from:
-        checkpoint.init_source(config.network.init_from, config.env.task, config.env.seed)
+        checkpoint.member_checkpoint(config.network.init_from, config.env.task, config.env.seed)
+    if config.collector.teacher != "search":
+        checkpoint.member_checkpoint(config.collector.teacher, config.env.task, config.env.seed, "collector.teacher")
 
 
 def members(out: Path, base: TrainConfig, tasks: list[str] | None, seeds: list[int] | None):

@@ -511,6 +511,6 @@ def test_a_run_initialised_from_another_starts_with_each_members_networks(tmp_pa
             torch.testing.assert_close(started["loss"][key], value, rtol=0, atol=0)
         assert started["counters"]["steps"] == 20 and started["config"]["network"]["init_from"].endswith(":40")
     with pytest.raises(ValueError, match="no checkpoint .*step_0000030.pt"):
-        checkpoint.init_source(f"{tmp_path / 'source'}:30", "cth_mincurve", 3)
+        checkpoint.member_checkpoint(f"{tmp_path / 'source'}:30", "cth_mincurve", 3)
     with pytest.raises(ValueError, match="network.init_from must be RUN_DIR:STEP, got 'runs/a'"):
         TrainConfig.from_dict({"network": {"init_from": "runs/a"}})

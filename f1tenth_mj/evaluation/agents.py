@@ -113,9 +113,10 @@ class AgentSpec:
                     hidden_sizes=list(network["hidden_sizes"]), activation=network["activation"])
 
     @property
-    def privileged_critic(self) -> bool:
-        """Whether the run's critics read a privileged observation (its actor never does)."""
-        return bool(self._config()["network"].get("privileged_critic", False))
+    def privileged(self) -> bool:
+        """Whether the run's critics read a privileged observation (with a privileged critic or actor)."""
+        network = self._config()["network"]
+        return bool(network.get("privileged_critic", False) or network.get("privileged_actor", False))
 
     def track(self) -> str:
         """The run's track as load_course takes it from the working directory (run_track)."""

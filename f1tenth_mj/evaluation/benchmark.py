@@ -188,6 +188,8 @@ class Evaluator:
         self.env = suite.load(env.task, **options)
         task, self.sim = self.env.task, self.env.physics.sim
         self.course, self.config, self.params, self.time_limit = task.course, self.sim.config, self.sim.params, task.time_limit
+        if spec.run_dir is not None and self.policy.privileged:
+            self.policy.bind(self.env)
         if spec.name in ORACLES:
             self.policy = make_oracle(spec.name, self.env)
         elif spec.run_dir is None:

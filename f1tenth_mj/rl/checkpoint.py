@@ -14,7 +14,7 @@ import logging
 import pickle
 import re
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +38,9 @@ DAMAGED = ".damaged"
 _STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 # The run identity a checkpoint must match to be resumed or evaluated as this run.
-META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic")
-META_DEFAULTS = {"privileged_critic": False}
+META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic",
+             "privileged_actor")
+META_DEFAULTS = {"privileged_critic": False, "privileged_actor": False}
 """What a checkpoint written before a META_KEY existed had for it."""
 
 
@@ -150,16 +151,16 @@ def check_meta(saved: Mapping[str, Any], expected: Mapping[str, Any], path: Path
             raise ValueError(f"checkpoint {path} has {key}={value!r} but this run has {key}={expected[key]!r}")
 
 
-def init_source(init_from: str, task: str, seed: int) -> Path:
-    """The checkpoint named by a network.init_from of RUN_DIR:STEP for a member of this task and seed: the run's,
-    or in a population's folder, the run of the member's own task and seed."""
-    folder, _, step = init_from.rpartition(":")
+def member_checkpoint(source: str, task: str, seed: int, setting: str = "network.init_from") -> Path:
+    """The checkpoint named by a RUN_DIR:STEP (the value of `setting`) for a member of this task and seed: the
+    run's, or in a population's folder, the run of the member's own task and seed."""
+    folder, _, step = source.rpartition(":")
     run = Path(folder)
     if (run / task / f"seed_{seed}" / "config.json").is_file():
         run = run / task / f"seed_{seed}"
     path = checkpoint_path(run, int(step))
     if not path.is_file():
-        raise ValueError(f"init_from {init_from!r}: no checkpoint {path}")
+        raise ValueError(f"{setting} {source!r}: no checkpoint {path}")
     return path
 
 
@@ -185,16 +186,35 @@ def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> dict
 
 
 class Policy:
-    """A trained actor as a plain function of a task observation: observation dict -> action (1,) float32."""
+    """A trained actor as a plain function of a task observation: observation dict -> action (1,) float32. An
+    actor that reads the privileged observation (network.privileged_actor) is first bound to the task it drives."""
 
     def __init__(self, actor: torch.nn.Module, meta: Mapping[str, Any]):
         self.actor = actor.eval()
         self.meta = dict(meta)
+        self._privileged: Callable[[], np.ndarray] | None = None
+
+    @property
+    def privileged(self) -> bool:
+        """Whether the actor reads the task's privileged observation beside the policy vector."""
+        return bool(self.meta.get("privileged_actor", False))
+
+    def bind(self, env) -> None:
+        """Read the privileged observation of `env` (a dm_control Environment of a RacingTask) at every call."""
+        self._privileged = lambda: env.task.privileged_observation(env.physics)
 
     def __call__(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
-        vector = policy_vector(observation)
+        return self.act(policy_vector(observation))
+
+    def act(self, vector: np.ndarray) -> np.ndarray:
+        """The action for a policy vector (planners.modification.policy_vector of an observation)."""
         if vector.shape != (self.meta["obs_dim"],):
             raise ValueError(f"observation has {vector.size} values, the policy expects {self.meta['obs_dim']}")
+        if self.privileged:
+            if self._privileged is None:
+                raise ValueError("this actor reads the task's privileged observation: bind it to the task it drives "
+                                 "(Policy.bind) before it acts")
+            vector = np.concatenate([vector, self._privileged()])
         with torch.no_grad():
             out = self.actor(TensorDict(observation=torch.from_numpy(vector)))
         return out["action"].numpy().astype(np.float32)
@@ -209,13 +229,17 @@ def _load_for_acting(path: Path, expected_meta: Mapping[str, Any] | None) -> tup
     # Checkpoints written before the option existed have critics without layer norm.
     return state, meta, NetworkConfig(hidden_sizes=tuple(meta["hidden_sizes"]), activation=meta["activation"],
                                       critic_layer_norm=meta.get("critic_layer_norm", False),
-                                      privileged_critic=meta.get("privileged_critic", False))
+                                      privileged_critic=meta.get("privileged_critic", False),
+                                      privileged_actor=meta.get("privileged_actor", False))
 
 
 class CriticPolicy:
     """A diagnostic policy: the action among `candidates` evenly spaced in [-1, 1] that the run's twin critics
     value most (the larger of min(Q1, Q2)), the actor unused. Whether the critic knows better than the actor it
     trained: if this policy completes more laps than the actor, the actor is what falls short."""
+
+    privileged = False
+    """Its critics read the policy vector alone (load_critic_policy refuses privileged ones)."""
 
     def __init__(self, critic: torch.nn.Module, meta: Mapping[str, Any], candidates: int = 81):
         if candidates < 2:
@@ -237,7 +261,7 @@ def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     """The CriticPolicy of a checkpoint file (identity checked as load_checkpoint): its twin critics, stacked as
     the population networks stack members."""
     state, meta, network = _load_for_acting(path, expected_meta)
-    if network.privileged_critic:
+    if network.privileged:
         raise ValueError(f"checkpoint {path} has privileged critics, which read what no evaluation gives them: "
                          "its critics cannot act; evaluate its actor")
     critic = make_population_critic(2, meta["obs_dim"], meta["action_dim"], network)
@@ -269,3 +293,18 @@ def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
             linear.weight.copy_(weight.T)
             linear.bias.copy_(bias.reshape(-1))
     return Policy(actor, meta)
+
+
+def load_teacher(source: str, task: str, seed: int, env, obs_dim: int, action_dim: int) -> Policy:
+    """The actor of collector.teacher's RUN_DIR:STEP for a member of this task and seed (member_checkpoint), bound
+    to the member's task `env` if it reads the privileged observation; refused unless it reads and acts as this
+    run's actor does."""
+    path = member_checkpoint(source, task, seed, "collector.teacher")
+    teacher = load_policy(path)
+    shape = (teacher.meta["obs_dim"], teacher.meta["action_dim"])
+    if shape != (obs_dim, action_dim):
+        raise ValueError(f"collector.teacher {source!r}: {path} reads {shape[0]} policy entries and acts with "
+                         f"{shape[1]}; this run's actor reads {obs_dim} and acts with {action_dim}")
+    if teacher.privileged:
+        teacher.bind(env)
+    return teacher

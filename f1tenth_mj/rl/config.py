@@ -95,8 +95,13 @@ class CollectorConfig:
     """Actions of the warm-up: uniform (random in [-1, 1], the TD3 paper), actor (actor plus noise, the paper's
     code) or search (planners.search's oracle, which knows the squares: demonstrations of passes; kinematic only)."""
     label_every: int = 0
-    """Steps between the search oracle's labels of every member's own state after the warm-up, demonstrations for
-    optim.bc_weight on the states the actor drives into (DAgger, Ross et al. 2011; kinematic only); 0: none."""
+    """Steps between the teacher's labels of every member's own state after the warm-up, demonstrations for
+    optim.bc_weight on the states the actor drives into (DAgger, Ross et al. 2011); 0: none."""
+    teacher: str = "search"
+    """Who labels (label_every): search, the search oracle (planners.search; kinematic only), or RUN_DIR:STEP, a
+    trained actor reading the same policy vector, in a population folder each member's own task and seed's run; a
+    privileged actor's (network.privileged_actor) distils what it knows of the squares into an actor that sees them
+    only through its beams (learning by cheating, Chen et al. 2019)."""
     oracle_in_sight: bool = False
     """The search oracle of the warm-up and the labels knows only the squares within the range finder's reach of
     the car, which the agent could see, instead of all of the lap's: a teacher the actor can follow from its inputs."""
@@ -125,9 +130,18 @@ class NetworkConfig:
     """The critics also read what the range finder may not show, the car's place across the track and the next
     squares' places and side gaps (`envs.RacingTask.privileged_observation`): an asymmetric actor-critic (Pinto et
     al. 2018). Training only: the actors, and so every evaluation, read the policy vector alone."""
+    privileged_actor: bool = False
+    """The actors read the privileged observation too, and so do the critics: an agent told where the next squares
+    are, the teacher of a distillation (collector.teacher) and the measure of what the beams hide. It races only in
+    this project's simulators, which can tell it (`checkpoint.Policy.bind`)."""
     init_from: str = ""
     """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) a new run starts from instead of
     freshly drawn ones (a population folder: each member its own task and seed's run there); "" for none."""
+
+    @property
+    def privileged(self) -> bool:
+        """Whether each stored observation carries the privileged entries after the policy vector."""
+        return self.privileged_critic or self.privileged_actor
 
 
 @dataclasses.dataclass
@@ -174,8 +188,8 @@ class OptimConfig:
     """Share of each mini-batch replaced by its left-right mirror image (the same steps on the mirrored track,
     steering negated): data augmentation that trains passing on both sides (0: none, TD3's)."""
     bc_weight: float = 0.0
-    """Weight of a behaviour-cloning term in the actor's loss, the squared distance to the search oracle's actions
-    on a mini-batch of its demonstrations, its warm-up steps and its labels (collector.label_every) (TD3+BC,
+    """Weight of a behaviour-cloning term in the actor's loss, the squared distance to the demonstrated actions on
+    a mini-batch of them, the search oracle's warm-up steps and the teacher's labels (collector.label_every) (TD3+BC,
     Fujimoto & Gu 2021, on demonstrations as in DDPGfD); the Q term is then divided by its batch's mean |Q|, so a
     weight means the same under every reward signal (0: TD3's)."""
 
@@ -236,30 +250,42 @@ class TrainConfig:
             raise ValueError(f"optim.tau must be in (0, 1], got {self.optim.tau}")
         if self.collector.warmup_policy not in WARMUP_POLICIES:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
-        oracle = self.collector.warmup_policy == "search" or self.collector.label_every > 0
+        teacher = self.collector.teacher
+        network_teacher = teacher != "search"
+        oracle = self.collector.warmup_policy == "search" or (self.collector.label_every > 0 and not network_teacher)
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
+        folder, colon, step = teacher.rpartition(":")
+        if network_teacher and not (colon and folder and step.isdigit()):
+            raise ValueError(f"collector.teacher must be 'search' or RUN_DIR:STEP, got {teacher!r}")
+        if network_teacher and not self.collector.label_every:
+            raise ValueError(f"collector.teacher {teacher!r} labels the states after the warm-up: it needs "
+                             "collector.label_every > 0")
+        if network_teacher and self.collector.warmup_policy == "search":
+            raise ValueError(f"collector.teacher {teacher!r} labels after the warm-up; warmup_policy 'search' "
+                             "demonstrates with the search oracle: warm up with 'actor' or 'uniform'")
         for name, used in (("warmup_policy 'search'", self.collector.warmup_policy == "search"),
-                           (f"label_every {self.collector.label_every}", self.collector.label_every > 0)):
+                           (f"label_every {self.collector.label_every}", self.collector.label_every > 0 and not network_teacher)):
             if used and self.env.simulator != "kinematic":
                 raise ValueError(f"collector.{name} predicts with the kinematic model; env.simulator is "
                                  f"{self.env.simulator!r}, not 'kinematic'")
         if self.optim.bc_weight < 0:
             raise ValueError(f"optim.bc_weight must be >= 0, got {self.optim.bc_weight}")
         if self.optim.bc_weight and not (searching or self.collector.label_every):
-            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones the search oracle's demonstrations: it "
+            raise ValueError(f"optim.bc_weight {self.optim.bc_weight} clones demonstrations: it "
                              f"needs collector.warmup_policy 'search' with warmup_steps > 0 (got "
                              f"{self.collector.warmup_policy!r}, {self.collector.warmup_steps}) or collector.label_every > 0")
         if self.collector.oracle_in_sight and not oracle:
             raise ValueError("collector.oracle_in_sight limits the search oracle's knowledge: it needs "
-                             "collector.warmup_policy 'search' or collector.label_every > 0")
+                             "collector.warmup_policy 'search' or collector.label_every > 0 with collector.teacher 'search'")
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
                              "behaviour-cloning term: it needs optim.bc_weight > 0")
-        if self.network.privileged_critic and self.optim.mirror_share:
+        if self.network.privileged and self.optim.mirror_share:
+            which = "privileged_actor" if self.network.privileged_actor else "privileged_critic"
             raise ValueError(f"optim.mirror_share {self.optim.mirror_share} mirrors the policy vector only; "
-                             "network.privileged_critic's inputs have no mirror image: use one or the other")
+                             f"network.{which}'s inputs have no mirror image: use one or the other")
         if self.optim.exploration_kind not in NOISE_KINDS:
             raise ValueError(f"optim.exploration_kind must be one of {NOISE_KINDS}, got {self.optim.exploration_kind!r}")
         if self.optim.exploration_final < 0:

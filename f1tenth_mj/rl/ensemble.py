@@ -82,12 +82,17 @@ class _ConcatInputs(nn.Module):
         return self.net(torch.cat(inputs, dim=-1))
 
 
+def actor_width(obs_dim: int, cfg: NetworkConfig) -> int:
+    """Entries an actor reads: the policy vector, and with cfg.privileged_actor the privileged observation after it."""
+    return obs_dim + (PRIVILEGED_DIM if cfg.privileged_actor else 0)
+
+
 def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
     """The actors of a population: EnsembleMLP on "observation" (its first obs_dim entries, with a privileged
-    critic), tanh into the action box [-1, 1]."""
+    critic alone), tanh into the action box [-1, 1]."""
     spec = Bounded(-1.0, 1.0, shape=(action_dim,))
-    net = EnsembleMLP(members, obs_dim, action_dim, cfg)
-    if cfg.privileged_critic:
+    net = EnsembleMLP(members, actor_width(obs_dim, cfg), action_dim, cfg)
+    if cfg.privileged and not cfg.privileged_actor:
         net = nn.Sequential(_Leading(obs_dim), net)
     return TensorDictSequential(
         TensorDictModule(net, in_keys=["observation"], out_keys=["param"]),
@@ -96,9 +101,9 @@ def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: Netw
 
 
 def critic_width(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> int:
-    """Entries a critic reads: the action and the policy vector, and with cfg.privileged_critic the privileged
-    observation after it."""
-    return action_dim + obs_dim + (PRIVILEGED_DIM if cfg.privileged_critic else 0)
+    """Entries a critic reads: the action and the policy vector, and with a privileged critic or actor the
+    privileged observation after it."""
+    return action_dim + obs_dim + (PRIVILEGED_DIM if cfg.privileged else 0)
 
 
 def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictModule:

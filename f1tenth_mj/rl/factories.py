@@ -34,6 +34,7 @@ from f1tenth_mj.rl.population_env import PopulationEnv
 from f1tenth_mj.rl.ensemble import (
     ACTIVATION_CLASSES,
     PopulationTD3Loss,
+    actor_width,
     critic_width,
     make_population_actor,
     make_population_critic,
@@ -102,7 +103,7 @@ def make_population_env(cfgs: Sequence[EnvConfig], first_episodes: Sequence[int]
 def make_actor(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictSequential:
     """Deterministic actor: MLP on "observation", tanh into the action box [-1, 1]."""
     net = MLP(
-        in_features=obs_dim,
+        in_features=actor_width(obs_dim, cfg),
         out_features=action_dim,
         num_cells=list(cfg.hidden_sizes),
         activation_class=ACTIVATION_CLASSES[cfg.activation],

@@ -13,13 +13,13 @@ actor plus noise after it), its transition is stored in its own replay buffer, a
 every member gets `optim.updates_per_step` critic updates on mini-batches of `optim.batch_size` of its own
 transitions (actor and target networks every `optim.policy_delay` of them), whose targets are
 `optim.n_step`-step returns, drawn uniformly or (`optim.priority_alpha` > 0) by the critics' last TD errors on them.
-With `optim.bc_weight`, each actor update also pulls the actors towards the search oracle's actions on a
-mini-batch of its demonstrations (TD3+BC's loss on them): the oracle's warm-up steps, and with
-`collector.label_every` its labels of the states each member's own actor drives into (DAgger). With
-`network.privileged_critic`, each observation is the policy vector followed by the task's privileged
-observation (the next squares and the room beside them), which the critics read whole and the actors cut off:
-an asymmetric actor-critic, whose actors race as any other run's. Each
-member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
+With `optim.bc_weight`, each actor update also pulls the actors towards demonstrated actions on a mini-batch
+of them (TD3+BC's loss on them): the search oracle's warm-up steps, and with `collector.label_every` the
+teacher's labels of the states each member's own actor drives into (DAgger): the oracle's, or a trained actor's
+(`collector.teacher`), such as one that reads the privileged observation. With `network.privileged_critic`,
+each observation is the policy vector followed by the task's privileged observation (the next squares and the
+room beside them), which the critics read whole and the actors cut off: an asymmetric actor-critic, whose
+actors race as any other run's; with `network.privileged_actor` the actors read it too. Each member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
 like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
 episode included (replayed from its seeded start on resume).
 """
@@ -82,6 +82,7 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
         "activation": config.network.activation,
         "critic_layer_norm": config.network.critic_layer_norm,
         "privileged_critic": config.network.privileged_critic,
+        "privileged_actor": config.network.privileged_actor,
     }
 
 
@@ -208,14 +209,18 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             "episodes": [s["counters"]["episodes"] for s in states],
         }
 
-    privileged = shared.network.privileged_critic
-    env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"], privileged=privileged)
+    env = make_population_env([c.env for c in configs], first_episodes=counters["episodes"],
+                              privileged=shared.network.privileged)
     obs_dim, action_dim = env.policy_dim, env.action_spec.shape[-1]
     mirror = mirror_layout(obs_dim)
     label_every = shared.collector.label_every
-    oracles = []
-    if shared.collector.warmup_policy == "search" or label_every:
-        oracles = [SearchPolicy(member, in_sight=shared.collector.oracle_in_sight) for member in env.envs]
+    teachers = []  # each member's labeller: its policy vector -> action
+    if shared.collector.teacher != "search" and label_every:
+        teachers = [checkpoint.load_teacher(shared.collector.teacher, c.env.task, c.env.seed, member, obs_dim, action_dim).act
+                    for c, member in zip(configs, env.envs)]
+    elif shared.collector.warmup_policy == "search" or label_every:
+        # The oracle reads its task's state, not the vector it is handed.
+        teachers = [SearchPolicy(member, in_sight=shared.collector.oracle_in_sight) for member in env.envs]
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
@@ -231,9 +236,9 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
     if states is None and shared.network.init_from:
         # Another run's networks, of this shape, on any task, track or simulator: a fine-tuning's start.
-        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic")
+        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic", "privileged_actor")
         starts = [
-            checkpoint.load_checkpoint(checkpoint.init_source(shared.network.init_from, c.env.task, c.env.seed),
+            checkpoint.load_checkpoint(checkpoint.member_checkpoint(shared.network.init_from, c.env.task, c.env.seed),
                                        {key: metas[k][key] for key in shape})
             for k, c in enumerate(configs)
         ]  # fmt: skip
@@ -313,7 +318,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         searching = counters["steps"] < warmup and shared.collector.warmup_policy == "search"
         labelling = label_every and counters["steps"] >= warmup and (counters["steps"] - warmup) % label_every == 0
         if searching or labelling:
-            labels = np.stack([oracle(None) for oracle in oracles])
+            vectors = td["observation"][:, :obs_dim].numpy()
+            labels = np.stack([teacher(vector) for teacher, vector in zip(teachers, vectors)])
             demonstrations.add(td["observation"], torch.as_tensor(labels, dtype=torch.float32))
         with torch.no_grad():
             if searching:

@@ -1,5 +1,6 @@
-"""The privileged critic (asymmetric actor-critic): the task tells the critics where the next squares lie and how
-much room each leaves, the actors never read it, and a privileged run trains, resumes and evaluates by its actor."""
+"""The privileged observation: the task tells the critics (asymmetric actor-critic) where the next squares lie and
+how much room each leaves, the actors read it only with privileged_actor, a privileged run trains, resumes and
+evaluates by its actor, and a privileged actor teaches an actor that reads the beams alone (collector.teacher)."""
 
 import dataclasses
 import runpy
@@ -14,15 +15,18 @@ from tensordict import TensorDict
 import tasks
 from f1tenth_mj import cli_errors
 from f1tenth_mj.envs import PRIVILEGED_DIM, PRIVILEGED_SQUARES, PRIVILEGED_WINDOW
+from f1tenth_mj.planners.modification import policy_vector
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
 from f1tenth_mj.rl.ensemble import member_actor_state
 from f1tenth_mj.rl.factories import make_actor, make_population_env, make_population_loss
+from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
 from f1tenth_mj.rl.train import train_population
 from f1tenth_mj.sim.laps import arc_step
 
 OBS, ACT = 14, 1
 NET = NetworkConfig(hidden_sizes=(32, 32), privileged_critic=True)
+TEACHER_NET = NetworkConfig(hidden_sizes=(32, 32), privileged_actor=True)
 
 
 def test_the_privileged_observation_tells_the_nearest_squares_ahead_and_the_room_beside_each():
@@ -127,3 +131,82 @@ def test_a_privileged_run_stores_what_its_critics_read_resumes_exactly_and_evalu
         train_population([_config(100, starting)], [tmp_path / "start"])
     with pytest.raises(ValueError, match="no mirror image"):
         TrainConfig(network=NET, optim=OptimConfig(mirror_share=0.5))
+
+
+def test_a_privileged_actor_reads_the_privileged_entries_and_races_bound_to_its_task(tmp_path):
+    loss, _ = make_population_loss(OptimConfig(), TEACHER_NET, [3, 5], OBS, ACT)
+    g = torch.Generator().manual_seed(1)
+    observation = torch.rand(2, 8, OBS + PRIVILEGED_DIM, generator=g)
+    moved = observation.clone()
+    moved[..., OBS:] = torch.rand(2, 8, PRIVILEGED_DIM, generator=g)
+    with torch.no_grad():
+        acted, acted_moved = (loss.actor_network(TensorDict(observation=o, batch_size=[2, 8]))["action"]
+                              for o in (observation, moved))
+    assert not torch.allclose(acted, acted_moved)
+    single = make_actor(OBS, ACT, TEACHER_NET)
+    single.load_state_dict(member_actor_state(loss, 0, single))
+    with torch.no_grad():
+        torch.testing.assert_close(single(TensorDict(observation=observation[0], batch_size=[8]))["action"], acted[0],
+                                   rtol=1e-5, atol=1e-6)
+
+    run = tmp_path / "teacher"
+    train_population([_config(100, TEACHER_NET)], [run])
+    policy = checkpoint.load_policy(checkpoint.checkpoint_path(run, 100))
+    env = tasks.load("cth_mincurve", track="oval_small", simulator="kinematic", obstacles=True, num_beams=20, seed=4)
+    observation = env.reset().observation
+    with pytest.raises(ValueError, match="reads the task's privileged observation: bind it"):
+        policy(observation)
+    policy.bind(env)
+    for _ in range(30):  # its every action is its actor's on the policy vector and the task's privileged observation
+        vector = np.concatenate([policy_vector(observation), env.task.privileged_observation(env.physics)])
+        with torch.no_grad():
+            expected = policy.actor(TensorDict(observation=torch.from_numpy(vector)))["action"].numpy()
+        np.testing.assert_array_equal(policy(observation), expected)
+        observation = env.step(policy(observation)).observation
+    # An evaluation binds it to the task it races in, in either simulator.
+    for simulator in ("kinematic", "mujoco"):
+        episode = Evaluator(Setup(agent=str(run), track="oval_small", simulator=simulator, obstacles=True, seed=0)).episode(0)
+        assert episode.outcome in ("completed", "crashed", "timeout") and episode.time > 0
+
+
+def _pupil(steps: int, teacher: str, network: NetworkConfig = NET) -> TrainConfig:
+    config = _config(steps, network)
+    return dataclasses.replace(config, collector=dataclasses.replace(config.collector, label_every=1, teacher=teacher),
+                               optim=dataclasses.replace(config.optim, bc_weight=2.0))
+
+
+def test_a_teacher_labels_every_state_its_pupil_drives_into_with_its_own_action(tmp_path):
+    teacher = tmp_path / "teacher"
+    train_population([_config(100, TEACHER_NET)], [teacher])
+    # The pupil's critics are privileged, so its stored observations hold what the teacher read beside the beams.
+    pupil = tmp_path / "pupil"
+    train_population([_pupil(150, f"{teacher}:100")], [pupil])
+    demonstrations = torch.load(checkpoint.replay_path(pupil, 150), weights_only=True)["demonstrations"]
+    assert len(demonstrations["observation"]) == 150 - 60  # one label a step after the warm-up
+    taught = checkpoint.load_policy(checkpoint.checkpoint_path(teacher, 100)).actor
+    with torch.no_grad():
+        labels = taught(TensorDict(observation=demonstrations["observation"], batch_size=[90]))["action"]
+    torch.testing.assert_close(demonstrations["action"], labels, rtol=1e-5, atol=1e-6)
+    assert demonstrations["action"].std() > 0
+    # It resumes with its labels: the same networks as the uninterrupted run.
+    cut = tmp_path / "cut"
+    train_population([_pupil(120, f"{teacher}:100")], [cut])
+    train_population([_pupil(150, f"{teacher}:100")], [cut], resume=True)
+    whole, resumed = (checkpoint.load_checkpoint(checkpoint.checkpoint_path(d, 150)) for d in (pupil, cut))
+    for key, value in whole["loss"].items():
+        torch.testing.assert_close(resumed["loss"][key], value, rtol=0, atol=0)
+
+    # A teacher reads the pupil's policy vector; a network teacher needs labels to give and no search warm-up.
+    wide = dataclasses.replace(_pupil(100, f"{teacher}:100"), env=dataclasses.replace(_config(100).env, num_beams=10))
+    with pytest.raises(ValueError, match="reads 24 policy entries and acts with 1; this run's actor reads 14"):
+        train_population([wide], [tmp_path / "wide"])
+    with pytest.raises(ValueError, match="collector.teacher must be 'search' or RUN_DIR:STEP, got 'runs/a'"):
+        TrainConfig(collector=CollectorConfig(label_every=1, teacher="runs/a"), optim=OptimConfig(bc_weight=1.0))
+    with pytest.raises(ValueError, match="needs collector.label_every > 0"):
+        TrainConfig(collector=CollectorConfig(teacher="runs/a:10"))
+    with pytest.raises(ValueError, match="warm up with 'actor' or 'uniform'"):
+        TrainConfig(env=EnvConfig(simulator="kinematic"), optim=OptimConfig(bc_weight=1.0),
+                    collector=CollectorConfig(label_every=1, teacher="runs/a:10", warmup_policy="search"))
+    # Unlike the search oracle, a trained teacher labels in MuJoCo too.
+    TrainConfig(env=EnvConfig(simulator="mujoco"), collector=CollectorConfig(label_every=1, teacher="runs/a:10"),
+                optim=OptimConfig(bc_weight=1.0))
