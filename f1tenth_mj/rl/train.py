@@ -19,9 +19,10 @@ teacher's labels of the states each member's own actor drives into (DAgger): the
 (`collector.teacher`), such as one that reads the privileged observation. With `network.privileged_critic`,
 each observation is the policy vector followed by the task's privileged observation (the next squares and the
 room beside them), which the critics read whole and the actors cut off: an asymmetric actor-critic, whose
-actors race as any other run's; with `network.privileged_actor` the actors read it too. Each member keeps its own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume
-like a single run's. A checkpoint holds, for its member, everything needed to continue exactly, its running
-episode included (replayed from its seeded start on resume).
+actors race as any other run's; with `network.privileged_actor` the actors read it too. Each member keeps its
+own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume like a single run's.
+A checkpoint holds, for its member, everything needed to continue exactly, its running episode included
+(replayed from its seeded start on resume).
 """
 
 from __future__ import annotations
@@ -216,8 +217,10 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     label_every = shared.collector.label_every
     teachers = []  # each member's labeller: its policy vector -> action
     if shared.collector.teacher != "search" and label_every:
-        teachers = [checkpoint.load_teacher(shared.collector.teacher, c.env.task, c.env.seed, member, obs_dim, action_dim).act
-                    for c, member in zip(configs, env.envs)]
+        teachers = [
+            checkpoint.load_teacher(shared.collector.teacher, c.env.task, c.env.seed, member, obs_dim, action_dim).act
+            for c, member in zip(configs, env.envs)
+        ]
     elif shared.collector.warmup_policy == "search" or label_every:
         # The oracle reads its task's state, not the vector it is handed.
         teachers = [SearchPolicy(member, in_sight=shared.collector.oracle_in_sight) for member in env.envs]
