@@ -23,6 +23,12 @@ NOISE_KINDS = ("gaussian", "ou", "held")
 LOGGERS = ("csv", "tensorboard")
 
 
+def is_run_step(text: str) -> bool:
+    """Whether text names a checkpoint as RUN_DIR:STEP (network.init_from, collector.teacher)."""
+    folder, colon, step = text.rpartition(":")
+    return bool(colon and folder and step.isdigit())
+
+
 @dataclasses.dataclass
 class EnvConfig:
     """Which task the agent trains on."""
@@ -256,8 +262,7 @@ class TrainConfig:
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
-        folder, colon, step = teacher.rpartition(":")
-        if network_teacher and not (colon and folder and step.isdigit()):
+        if network_teacher and not is_run_step(teacher):
             raise ValueError(f"collector.teacher must be 'search' or RUN_DIR:STEP, got {teacher!r}")
         if network_teacher and not self.collector.label_every:
             raise ValueError(f"collector.teacher {teacher!r} labels the states after the warm-up: it needs "
@@ -301,8 +306,7 @@ class TrainConfig:
             raise ValueError(f"logging.logger must be one of {LOGGERS}, got {self.logging.logger!r}")
         if self.network.activation not in ACTIVATIONS:
             raise ValueError(f"network.activation must be one of {ACTIVATIONS}, got {self.network.activation!r}")
-        folder, colon, step = self.network.init_from.rpartition(":")
-        if self.network.init_from and not (colon and folder and step.isdigit()):
+        if self.network.init_from and not is_run_step(self.network.init_from):
             raise ValueError(f"network.init_from must be RUN_DIR:STEP, got {self.network.init_from!r}")
         if not self.network.hidden_sizes or min(self.network.hidden_sizes) < 1:
             raise ValueError(f"network.hidden_sizes must be positive, got {self.network.hidden_sizes}")
