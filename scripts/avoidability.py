@@ -27,10 +27,11 @@ from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
-from f1tenth_mj.evaluation.agents import ORACLES, run_track
+from f1tenth_mj.evaluation.agents import run_track
 from f1tenth_mj.evaluation.agreement import oracle_agreement
 from f1tenth_mj.evaluation.avoidability import avoidability, crash_causes
 from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
+from f1tenth_mj.planners.search import ORACLES
 from f1tenth_mj.presets import PRESETS
 
 

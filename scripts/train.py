@@ -21,7 +21,7 @@ from f1tenth_mj.assets import track_argument
 from f1tenth_mj.cli import HelpFormatter
 from f1tenth_mj.envs import load_course
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.rl.config import TrainConfig, add_config_flags, apply_flags
+from f1tenth_mj.rl.config import ORACLE_TEACHERS, TrainConfig, add_config_flags, apply_flags
 from f1tenth_mj.rl.train import train_population
 from f1tenth_mj.sim import SIMULATORS
 
@@ -65,7 +65,7 @@ def check_env(config: TrainConfig) -> None:
     load_course(config.env.track)
     if config.network.init_from:
         checkpoint.member_checkpoint(config.network.init_from, config.env.task, config.env.seed)
-    if config.collector.teacher != "search":
+    if config.collector.teacher not in ORACLE_TEACHERS:
         checkpoint.member_checkpoint(config.collector.teacher, config.env.task, config.env.seed, "collector.teacher")
 
 

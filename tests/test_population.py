@@ -11,6 +11,7 @@ from torchrl.envs.utils import check_env_specs
 
 import tasks
 from f1tenth_mj.rl import checkpoint
+from f1tenth_mj.rl import train as train_module
 from f1tenth_mj.rl.config import (
     CollectorConfig,
     EnvConfig,
@@ -29,6 +30,7 @@ from f1tenth_mj.rl.factories import (
     make_population_env,
     make_population_loss,
 )
+from f1tenth_mj.planners import search
 from f1tenth_mj.planners.modification import mirror_layout, policy_vector
 from f1tenth_mj.envs import reseed
 from f1tenth_mj.rl.replay import PRIORITY_EPS, Demonstrations, PopulationReplay, mirror_transitions
@@ -355,6 +357,32 @@ def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exac
     whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 200))
     assert whole["counters"]["demonstrations"] == 6
     _assert_resumes_exactly(config, tmp_path / "cut", whole)
+
+
+def test_the_fine_oracle_in_sight_labels_a_privileged_actor_s_states(tmp_path, monkeypatch):
+    """teacher 'search_fine' with oracle_in_sight: each member's labeller is planners.search's
+    search_fine_in_sight on its own task, and its labels are its finer corrections."""
+    made = []
+
+    def spy(name, env):
+        made.append((name, env))
+        return search.make_oracle(name, env)
+
+    monkeypatch.setattr(train_module, "make_oracle", spy)
+    config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20, obstacles=True,
+                                       preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
+                         collector=CollectorConfig(steps=120, warmup_steps=40, warmup_policy="actor", label_every=4,
+                                                   teacher="search_fine", oracle_in_sight=True),
+                         network=NetworkConfig(hidden_sizes=(32, 32), privileged_actor=True),
+                         optim=OptimConfig(bc_weight=1.0, batch_size=16), logging=LoggingConfig(checkpoint_every=120))
+    train_population([config, dataclasses.replace(config, env=dataclasses.replace(config.env, seed=1))],
+                     [tmp_path / "a", tmp_path / "b"])
+    assert [name for name, _ in made] == ["search_fine_in_sight"] * 2 and made[0][1] is not made[1][1]
+    labels = torch.load(checkpoint.replay_path(tmp_path / "a", 120), weights_only=True)["demonstrations"]
+    assert len(labels["action"]) == 20
+    assert set(labels["action"].reshape(-1).tolist()) <= set(search.FINE_CORRECTIONS)
+    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine or RUN_DIR:STEP, got 'serch'"):
+        TrainConfig(collector=CollectorConfig(label_every=1, teacher="serch"), optim=OptimConfig(bc_weight=1.0))
 
 
 def test_prioritized_replay_draws_by_priority_weights_by_chance_and_round_trips():

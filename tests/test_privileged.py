@@ -200,7 +200,7 @@ def test_a_teacher_labels_every_state_its_pupil_drives_into_with_its_own_action(
     wide = dataclasses.replace(_pupil(100, f"{teacher}:100"), env=dataclasses.replace(_config(100).env, num_beams=10))
     with pytest.raises(ValueError, match="reads 24 policy entries and acts with 1; this run's actor reads 14"):
         train_population([wide], [tmp_path / "wide"])
-    with pytest.raises(ValueError, match="collector.teacher must be 'search' or RUN_DIR:STEP, got 'runs/a'"):
+    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine or RUN_DIR:STEP, got 'runs/a'"):
         TrainConfig(collector=CollectorConfig(label_every=1, teacher="runs/a"), optim=OptimConfig(bc_weight=1.0))
     with pytest.raises(ValueError, match="needs collector.label_every > 0"):
         TrainConfig(collector=CollectorConfig(teacher="runs/a:10"))

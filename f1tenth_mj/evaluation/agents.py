@@ -15,26 +15,16 @@ from pathlib import Path
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
-from f1tenth_mj.planners.search import CORRECTIONS, FINE_CORRECTIONS, SearchPolicy
+from f1tenth_mj.planners.search import ORACLES
 from f1tenth_mj.presets import Preset
 from f1tenth_mj.rl.config import EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
 """Agent names that need no training run."""
-ORACLES = ("search", "search_in_sight", "search_fine", "search_fine_in_sight")
-"""Agent names that act through the modification planner without a training run, by predicting the future."""
 ACTING = ("actor", "critic", "target")
 """How a trained agent picks its action: by its actor, or (diagnostics) by its twin critics' best of 81 actions or
 by its target actor (TD3's Polyak average of the actor)."""
-
-
-def make_oracle(name: str, env) -> SearchPolicy:
-    """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
-    if name not in ORACLES:
-        raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
-    corrections = FINE_CORRECTIONS if name.startswith("search_fine") else CORRECTIONS
-    return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"))
 
 
 def run_track(run_dir, track: str) -> str:

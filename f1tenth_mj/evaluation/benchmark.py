@@ -20,7 +20,8 @@ import tasks as suite
 from f1tenth_mj import cli_errors
 from f1tenth_mj.assets import track_argument
 from f1tenth_mj.envs import OUTCOMES, episode_outcome, load_course, reseed
-from f1tenth_mj.evaluation.agents import ACTING, ORACLES, AgentSpec, Baseline, beams_read, make_oracle
+from f1tenth_mj.evaluation.agents import ACTING, AgentSpec, Baseline, beams_read
+from f1tenth_mj.planners.search import ORACLES, make_oracle
 from f1tenth_mj.presets import PRESETS, get_preset
 from f1tenth_mj.processes import stop_pool, worker_pool
 from f1tenth_mj.rl.config import EnvConfig

@@ -30,6 +30,9 @@ SEGMENTS = (3, 6)
 past the next square, then none (the path follower alone) to the end of the horizon."""
 HORIZON = 20
 """Decisions (2 s at the planner's 10 Hz) each plan is predicted for."""
+ORACLES = ("search", "search_in_sight", "search_fine", "search_fine_in_sight")
+"""The oracles by name: `search` knows the lap's squares, `_in_sight` only those within the range finder's reach,
+`search_fine` chooses among FINE_CORRECTIONS."""
 
 
 class SearchPolicy:
@@ -82,3 +85,11 @@ class SearchPolicy:
             predicted = cars.step(references[:, 0], references[:, 1], n_steps=cars.config.planner_every)
             clear += ~(predicted.crashed | predicted.physics_failure)
         return clear
+
+
+def make_oracle(name: str, env) -> SearchPolicy:
+    """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
+    if name not in ORACLES:
+        raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
+    corrections = FINE_CORRECTIONS if name.startswith("search_fine") else CORRECTIONS
+    return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"))

@@ -19,6 +19,8 @@ from f1tenth_mj.presets import Preset, get_preset
 
 ACTIVATIONS = ("relu", "tanh", "leaky_relu")
 WARMUP_POLICIES = ("uniform", "actor", "search")
+ORACLE_TEACHERS = ("search", "search_fine")
+"""collector.teacher values that name a search oracle (planners.search.ORACLES without their in-sight suffix)."""
 NOISE_KINDS = ("gaussian", "ou", "held")
 LOGGERS = ("csv", "tensorboard")
 
@@ -104,7 +106,8 @@ class CollectorConfig:
     """Steps between the teacher's labels of every member's own state after the warm-up, demonstrations for
     optim.bc_weight on the states the actor drives into (DAgger, Ross et al. 2011); 0: none."""
     teacher: str = "search"
-    """Who labels (label_every): search, the search oracle (planners.search; kinematic only), or RUN_DIR:STEP, a
+    """Who labels (label_every): search, the search oracle (planners.search; kinematic only), search_fine, the same
+    choosing among its finer corrections (it is also the warm-up's oracle), or RUN_DIR:STEP, a
     trained actor reading the same policy vector, in a population folder each member's own task and seed's run; a
     privileged actor's (network.privileged_actor) distils what it knows of the squares into an actor that sees them
     only through its beams (learning by cheating, Chen et al. 2019)."""
@@ -257,13 +260,13 @@ class TrainConfig:
         if self.collector.warmup_policy not in WARMUP_POLICIES:
             raise ValueError(f"collector.warmup_policy must be one of {WARMUP_POLICIES}, got {self.collector.warmup_policy!r}")
         teacher = self.collector.teacher
-        network_teacher = teacher != "search"
+        network_teacher = teacher not in ORACLE_TEACHERS
         oracle = self.collector.warmup_policy == "search" or (self.collector.label_every > 0 and not network_teacher)
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
         if network_teacher and not is_run_step(teacher):
-            raise ValueError(f"collector.teacher must be 'search' or RUN_DIR:STEP, got {teacher!r}")
+            raise ValueError(f"collector.teacher must be one of {', '.join(ORACLE_TEACHERS)} or RUN_DIR:STEP, got {teacher!r}")
         if network_teacher and not self.collector.label_every:
             raise ValueError(f"collector.teacher {teacher!r} labels the states after the warm-up: it needs "
                              "collector.label_every > 0")
@@ -283,7 +286,7 @@ class TrainConfig:
                              f"{self.collector.warmup_policy!r}, {self.collector.warmup_steps}) or collector.label_every > 0")
         if self.collector.oracle_in_sight and not oracle:
             raise ValueError("collector.oracle_in_sight limits the search oracle's knowledge: it needs "
-                             "collector.warmup_policy 'search' or collector.label_every > 0 with collector.teacher 'search'")
+                             "collector.warmup_policy 'search' or collector.label_every > 0 with an oracle teacher")
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
                              "behaviour-cloning term: it needs optim.bc_weight > 0")

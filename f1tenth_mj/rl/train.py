@@ -40,9 +40,9 @@ import tqdm
 from tensordict import TensorDictBase
 
 from f1tenth_mj.planners.modification import mirror_layout
-from f1tenth_mj.planners.search import SearchPolicy
+from f1tenth_mj.planners.search import make_oracle
 from f1tenth_mj.rl import checkpoint
-from f1tenth_mj.rl.config import TrainConfig
+from f1tenth_mj.rl.config import ORACLE_TEACHERS, TrainConfig
 from f1tenth_mj.rl.ensemble import (
     member_actor_state,
     member_loss_state,
@@ -216,14 +216,15 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     mirror = mirror_layout(obs_dim)
     label_every = shared.collector.label_every
     teachers = []  # each member's labeller: its policy vector -> action
-    if shared.collector.teacher != "search" and label_every:
+    if shared.collector.teacher not in ORACLE_TEACHERS and label_every:
         teachers = [
             checkpoint.load_teacher(shared.collector.teacher, c.env.task, c.env.seed, member, obs_dim, action_dim).act
             for c, member in zip(configs, env.envs)
         ]
     elif shared.collector.warmup_policy == "search" or label_every:
         # The oracle reads its task's state, not the vector it is handed.
-        teachers = [SearchPolicy(member, in_sight=shared.collector.oracle_in_sight) for member in env.envs]
+        oracle = shared.collector.teacher + ("_in_sight" if shared.collector.oracle_in_sight else "")
+        teachers = [make_oracle(oracle, member) for member in env.envs]
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
