@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 from conftest import REPO
 
+import tasks
+
 from f1tenth_mj.evaluation import benchmark, tables
 from f1tenth_mj.evaluation.agents import AgentSpec, run_track
-from f1tenth_mj.planners.search import FINE_CORRECTIONS
+from f1tenth_mj.planners.search import FINE_CORRECTIONS, make_oracle
 from f1tenth_mj.presets import get_preset
 from f1tenth_mj.processes import stop_pool
 
@@ -180,6 +182,30 @@ def test_the_search_oracle_passes_squares_pure_pursuit_hits_and_predicts_only_th
     assert set(evaluator.policy.plans[:, 0]) == set(FINE_CORRECTIONS)
     with pytest.raises(ValueError, match="race it with --simulator kinematic, not 'mujoco'"):
         benchmark.Setup("search", "oval_small", "mujoco", True, 0)
+
+
+def test_an_oracle_with_a_margin_swerves_earlier_and_finds_no_plan_clear_for_longer():
+    """Planning for a body grown on every side, the oracle meets a square on pure pursuit's path sooner: it corrects
+    earlier, and no plan keeps the grown car clear longer than it keeps the car itself."""
+    env = tasks.load("cth_mincurve", track="oval_small", simulator="kinematic", obstacles=True, seed=0,
+                     lookahead=1.75)
+    env.reset()
+    plain, wide = make_oracle("search_fine_in_sight", env), make_oracle("search_fine_in_sight", env, margin=0.15)
+    first = {}
+    for decision in range(300):  # pure pursuit alone, lap after lap, until the plain oracle would correct it
+        for name, oracle in (("plain", plain), ("wide", wide)):
+            if name not in first and oracle(None)[0] != 0:
+                first[name] = decision
+        if "plain" in first:
+            break
+        if env.step(np.zeros(1)).last():
+            env.reset()
+            first.clear()
+    assert first["wide"] < first["plain"], first
+    clear, clear_wide = plain._clear(plain.cars, plain.plans), wide._clear(wide.cars, wide.plans)
+    assert (clear_wide <= clear).all() and (clear_wide < clear).any()
+    with pytest.raises(ValueError, match=r"margin must be in \[0, 1\) m, got -0.1"):
+        make_oracle("search", env, margin=-0.1)
 
 
 def test_bad_agent_name_is_refused():

@@ -337,6 +337,10 @@ def test_behaviour_cloning_needs_demonstrations_and_labels_need_the_kinematic_mo
         TrainConfig(collector=CollectorConfig(label_every=-1))
     with pytest.raises(ValueError, match="oracle_in_sight limits the search oracle's knowledge"):
         TrainConfig(collector=CollectorConfig(oracle_in_sight=True))
+    with pytest.raises(ValueError, match="oracle_margin 0.1 is the search oracle's"):
+        TrainConfig(collector=CollectorConfig(oracle_margin=0.1))
+    with pytest.raises(ValueError, match=r"oracle_margin must be in \[0, 1\) m, got 1.5"):
+        TrainConfig(collector=CollectorConfig(oracle_margin=1.5))
 
 
 def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exactly(tmp_path):
@@ -360,24 +364,25 @@ def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exac
 
 
 def test_the_fine_oracle_in_sight_labels_a_privileged_actor_s_states(tmp_path, monkeypatch):
-    """teacher 'search_fine' with oracle_in_sight: each member's labeller is planners.search's
-    search_fine_in_sight on its own task, and its labels are its finer corrections."""
+    """teacher 'search_fine' with oracle_in_sight and a margin: each member's labeller is planners.search's
+    search_fine_in_sight on its own task, planning with the grown body, and its labels are its finer corrections."""
     made = []
 
-    def spy(name, env):
-        made.append((name, env))
-        return search.make_oracle(name, env)
+    def spy(name, env, margin):
+        made.append((name, env, margin))
+        return search.make_oracle(name, env, margin)
 
     monkeypatch.setattr(train_module, "make_oracle", spy)
     config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20, obstacles=True,
                                        preset_changes={"lookahead": 1.75, "speed_scale": 0.85}),
                          collector=CollectorConfig(steps=120, warmup_steps=40, warmup_policy="actor", label_every=4,
-                                                   teacher="search_fine", oracle_in_sight=True),
+                                                   teacher="search_fine", oracle_in_sight=True, oracle_margin=0.05),
                          network=NetworkConfig(hidden_sizes=(32, 32), privileged_actor=True),
                          optim=OptimConfig(bc_weight=1.0, batch_size=16), logging=LoggingConfig(checkpoint_every=120))
     train_population([config, dataclasses.replace(config, env=dataclasses.replace(config.env, seed=1))],
                      [tmp_path / "a", tmp_path / "b"])
-    assert [name for name, _ in made] == ["search_fine_in_sight"] * 2 and made[0][1] is not made[1][1]
+    assert [(name, margin) for name, _, margin in made] == [("search_fine_in_sight", 0.05)] * 2
+    assert made[0][1] is not made[1][1]
     labels = torch.load(checkpoint.replay_path(tmp_path / "a", 120), weights_only=True)["demonstrations"]
     assert len(labels["action"]) == 20
     assert set(labels["action"].reshape(-1).tolist()) <= set(search.FINE_CORRECTIONS)

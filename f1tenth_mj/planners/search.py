@@ -8,7 +8,8 @@ In the kinematic simulator the prediction is exact, so every lap it completes is
 follower, the speed rule and the 0.1 s between decisions allow: with the squares known instead of seen, its
 completion is a lower bound on the best any policy could do through this interface (a finer search may do better).
 Knowing only the squares within the range finder's reach (`in_sight`), it plans with what the agent could see
-from where it is: a teacher whose actions follow from the agent's inputs.
+from where it is: a teacher whose actions follow from the agent's inputs. With a `margin` it plans for a car
+grown by that much on every side: passes with room for a pupil that copies them inexactly.
 """
 
 from __future__ import annotations
@@ -38,11 +39,14 @@ ORACLES = ("search", "search_in_sight", "search_fine", "search_fine_in_sight")
 class SearchPolicy:
     """The action of the best predicted plan for the state of `env` (a kinematic task), replanned every decision."""
 
-    def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON, in_sight: bool = False):
+    def __init__(self, env, corrections=CORRECTIONS, segments=SEGMENTS, horizon: int = HORIZON, in_sight: bool = False,
+                 margin: float = 0.0):
         sim = env.physics.sim
         if not isinstance(sim, KinematicSim):
             raise ValueError(f"the search oracle predicts with the kinematic model; its task's simulator is "
                              f"{type(sim).__name__}, not KinematicSim")
+        if not 0 <= margin < 1:
+            raise ValueError(f"the search oracle's margin must be in [0, 1) m, got {margin}")
         if min(segments, default=1) < 1 or sum(segments) > horizon:
             raise ValueError(f"segments must be >= 1 decision and fit in horizon={horizon}, got {list(segments)}")
         self.env = env
@@ -52,8 +56,9 @@ class SearchPolicy:
         self.plans = np.zeros((len(sequences), horizon))
         for plan, sequence in zip(self.plans, sequences):
             plan[:sum(segments)] = np.repeat(sequence, segments)
-        # One beam: the copies' scans are never read, and the crash test does not depend on them.
-        config = dataclasses.replace(sim.config, num_beams=1)
+        # One beam: the copies' scans are never read, and the crash test does not depend on them. A margin grows
+        # the copies' bodies, so the plans it keeps pass with room to spare for a pupil's error in copying them.
+        config = dataclasses.replace(sim.config, num_beams=1, crash_margin=sim.config.crash_margin + margin)
         self.alone = BatchedKinematic(sim.track, 1, sim.params, config)  # the path follower alone, the usual answer
         self.cars = BatchedKinematic(sim.track, len(self.plans), sim.params, config)
 
@@ -87,9 +92,10 @@ class SearchPolicy:
         return clear
 
 
-def make_oracle(name: str, env) -> SearchPolicy:
-    """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`."""
+def make_oracle(name: str, env, margin: float = 0.0) -> SearchPolicy:
+    """The oracle `name` (one of ORACLES) in the agent's seat of the kinematic task `env`, planning with the car's
+    body grown by `margin` metres on every side."""
     if name not in ORACLES:
         raise ValueError(f"unknown oracle {name!r}: not one of {', '.join(ORACLES)}")
     corrections = FINE_CORRECTIONS if name.startswith("search_fine") else CORRECTIONS
-    return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"))
+    return SearchPolicy(env, corrections=corrections, in_sight=name.endswith("_in_sight"), margin=margin)

@@ -114,6 +114,9 @@ class CollectorConfig:
     oracle_in_sight: bool = False
     """The search oracle of the warm-up and the labels knows only the squares within the range finder's reach of
     the car, which the agent could see, instead of all of the lap's: a teacher the actor can follow from its inputs."""
+    oracle_margin: float = 0.0
+    """Metres the search oracle of the warm-up and the labels grows the car's body by on every side when it plans:
+    its passes leave that much room for the pupil's error in copying them (its own laps still end on the body)."""
 
 
 @dataclasses.dataclass
@@ -286,6 +289,11 @@ class TrainConfig:
                              f"{self.collector.warmup_policy!r}, {self.collector.warmup_steps}) or collector.label_every > 0")
         if self.collector.oracle_in_sight and not oracle:
             raise ValueError("collector.oracle_in_sight limits the search oracle's knowledge: it needs "
+                             "collector.warmup_policy 'search' or collector.label_every > 0 with an oracle teacher")
+        if not 0 <= self.collector.oracle_margin < 1:
+            raise ValueError(f"collector.oracle_margin must be in [0, 1) m, got {self.collector.oracle_margin}")
+        if self.collector.oracle_margin and not oracle:
+            raise ValueError(f"collector.oracle_margin {self.collector.oracle_margin} is the search oracle's: it needs "
                              "collector.warmup_policy 'search' or collector.label_every > 0 with an oracle teacher")
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "

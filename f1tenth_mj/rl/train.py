@@ -224,7 +224,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     elif shared.collector.warmup_policy == "search" or label_every:
         # The oracle reads its task's state, not the vector it is handed.
         oracle = shared.collector.teacher + ("_in_sight" if shared.collector.oracle_in_sight else "")
-        teachers = [make_oracle(oracle, member) for member in env.envs]
+        teachers = [make_oracle(oracle, member, margin=shared.collector.oracle_margin) for member in env.envs]
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
