@@ -11,9 +11,9 @@ from f1tenth_mj.planners.search import make_oracle
 
 def oracle_agreement(evaluator, laps: int, teacher: str = "search") -> dict[str, float | int]:
     """Episodes 0..laps-1 of a benchmark evaluation (`benchmark.Evaluator`) with every decision labelled by the
-    oracle `teacher` (one of planners.search.ORACLES): the laps completed, the share of decisions the oracle corrects, the
-    share of those the agent takes to the same side, the agent's mean distance to the oracle's action on them, and
-    the agent's mean |action| where the oracle corrects nothing."""
+    oracle `teacher` (one of planners.search.ORACLES): the laps completed, the share of decisions the oracle
+    corrects, the share of those the agent takes to the same side, the agent's mean distance to the oracle's action
+    on them, and the agent's mean |action| where the oracle corrects nothing."""
     oracle = make_oracle(teacher, evaluator.env)
     agent, pairs = evaluator.policy, []
 
