@@ -6,8 +6,8 @@
 Every config field is a flag (see --help); the defaults are the paper's. With several --tasks or --seeds,
 the agents train together as one population (one process, one update call for all of them), each into its
 own run folder OUT/<task>/seed_<seed>. `--resume OUT` continues from the last intact checkpoint, with the saved
-config and any flags given now (e.g. more --steps); a run stopped before its first checkpoint starts afresh
-under --out or --resume. The last line printed is a JSON summary.
+config and any flags given now (e.g. more --steps), with --tasks and --seeds choosing which of a population's
+members continue; a run stopped before its first checkpoint starts afresh under --out or --resume. The last line printed is a JSON summary.
 """
 
 import argparse
@@ -35,9 +35,9 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, list[tuple[TrainConfig, P
     parser.add_argument("--out", type=Path, help="Run folder (a population: the folder of its members' run folders).")
     parser.add_argument("--resume", type=Path, help="Run folder to continue from its last checkpoint.")
     parser.add_argument("--tasks", nargs="+", metavar="TASK", choices=suite.ALL_TASKS,
-                        help="Train several tasks together (instead of --task).")
+                        help="Train several tasks together (instead of --task); with --resume, the members to continue.")
     parser.add_argument("--seeds", nargs="+", type=cli_errors.nonnegative_int, metavar="SEED",
-                        help="Train several seeds together (instead of --seed).")
+                        help="Train several seeds together (instead of --seed); with --resume, the members to continue.")
     add_config_flags(parser)
     cli_errors.add_maps_dir_flag(parser)
     args = parser.parse_args(argv)
@@ -82,13 +82,21 @@ def members(out: Path, base: TrainConfig, tasks: list[str] | None, seeds: list[i
 
 
 def resumed_members(out: Path, args: argparse.Namespace):
-    """The members of a saved run or population, with the flags given now applied to their saved configs."""
+    """The members of a saved run or population (only those of --tasks and --seeds, when given: a population's
+    members that stopped at different steps resume apart), with the flags given now applied to their saved configs."""
     if not out.is_dir():
         raise ValueError(f"cannot resume {out}: no such folder")
     folders = [out] if (out / "config.json").is_file() else sorted(p.parent for p in out.glob("*/seed_*/config.json"))
     if not folders:
         raise ValueError(f"cannot resume {out}: no config.json of a run or population in it")
-    return [(apply_flags(TrainConfig.load(f / "config.json"), args), f) for f in folders]
+    pairs = [(apply_flags(TrainConfig.load(f / "config.json"), args), f) for f in folders]
+    chosen = [(c, f) for c, f in pairs
+              if (args.tasks is None or c.env.task in args.tasks) and (args.seeds is None or c.env.seed in args.seeds)]
+    if not chosen:
+        asked = " and ".join(f"{flag} {' '.join(map(str, values))}" for flag, values in
+                             (("--tasks", args.tasks), ("--seeds", args.seeds)) if values is not None)
+        raise ValueError(f"cannot resume {out}: none of its members is of {asked}")
+    return chosen
 
 
 def _has_episodes(run_dir: Path) -> bool:

@@ -129,3 +129,26 @@ def test_a_script_run_from_the_shell_prints_no_traceback(tmp_path):
     assert "Traceback" not in result.stderr
     assert result.stderr.strip().splitlines()[-1].startswith(f"evaluate.py: error: unknown agent '{tmp_path / 'gone'}'")
     assert not (tmp_path / "out").exists()
+
+
+def test_resume_with_tasks_and_seeds_continues_only_those_members_of_a_population(tmp_path, capsys):
+    """A population whose members stopped at different steps resumes in parts; a choice that matches none is refused."""
+    from f1tenth_mj.rl.config import EnvConfig, TrainConfig
+
+    population = tmp_path / "population"
+    for task in ("no_racing", "cth_mincurve"):
+        for seed in (0, 1):
+            folder = population / task / f"seed_{seed}"
+            folder.mkdir(parents=True)
+            TrainConfig(env=EnvConfig(task=task, seed=seed, track=TRACK, simulator="kinematic")).save(
+                folder / "config.json")
+    parse_args = runpy.run_path(str(REPO / "scripts" / "train.py"))["parse_args"]
+    _, pairs = parse_args(["--resume", str(population), "--tasks", "no_racing", "--seeds", "1", "--steps", "500"])
+    assert [(c.env.task, c.env.seed, c.collector.steps) for c, _ in pairs] == [("no_racing", 1, 500)]
+    assert [d for _, d in pairs] == [population / "no_racing" / "seed_1"]
+    _, pairs = parse_args(["--resume", str(population), "--seeds", "0"])
+    assert sorted((c.env.task, c.env.seed) for c, _ in pairs) == [("cth_mincurve", 0), ("no_racing", 0)]
+    with pytest.raises(SystemExit):
+        parse_args(["--resume", str(population), "--tasks", "no_racing", "--seeds", "7"])
+    assert f"cannot resume {population}: none of its members is of --tasks no_racing and --seeds 7" in (
+        capsys.readouterr().err)
