@@ -7,7 +7,8 @@ Every config field is a flag (see --help); the defaults are the paper's. With se
 the agents train together as one population (one process, one update call for all of them), each into its
 own run folder OUT/<task>/seed_<seed>. `--resume OUT` continues from the last intact checkpoint, with the saved
 config and any flags given now (e.g. more --steps), with --tasks and --seeds choosing which of a population's
-members continue; a run stopped before its first checkpoint starts afresh under --out or --resume. The last line printed is a JSON summary.
+members continue; a run stopped before its first checkpoint starts afresh under --out or --resume. The last
+line printed is a JSON summary.
 """
 
 import argparse
