@@ -2,7 +2,14 @@
 
 import csv
 
-from f1tenth_mj.evaluation.learning_curve import evaluate_curves, final_rows, final_table, find_runs, plot_curves
+from f1tenth_mj.evaluation.learning_curve import (
+    evaluate_curves,
+    final_rows,
+    final_table,
+    find_runs,
+    fingerprint,
+    plot_curves,
+)
 from f1tenth_mj.evaluation.paper_agents import versus_authors
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, TrainConfig
 from f1tenth_mj.rl.train import train_population
@@ -35,6 +42,27 @@ def test_checkpoints_are_raced_once_and_tabled_per_variant(tmp_path):
     assert len(evaluate_curves(runs, out, laps=2, every=30, workers=1, up_to=45)) == 2  # the 60-step rows kept out
     plot_curves(again, out / "curves.png")
     assert (out / "curves.png").stat().st_size > 0
+    # seed 0 trained again in place: its 60-step row is of a checkpoint that is gone, and is raced again
+    raced = fingerprint(runs[0], 60)
+    retrained = (runs[1] / "checkpoints" / "step_0000060.pt").read_bytes()
+    (runs[0] / "checkpoints" / "step_0000060.pt").write_bytes(retrained)
+    rows = evaluate_curves(runs, out, laps=2, every=30, workers=1)
+    assert len(rows) == 4
+    (row,) = [r for r in rows if r["run"] == str(runs[0]) and r["step"] == "60"]
+    assert row["checkpoint"] == fingerprint(runs[1], 60) != raced
+    with (out / "learning_curves.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 4
+
+
+def test_rows_written_before_checkpoint_fingerprints_are_kept(tmp_path):
+    out = tmp_path / "curves"
+    out.mkdir()
+    header = "run,task,seed,simulator,step,laps,completion_rate,mean_laptime_s\n"
+    legacy = header + "old/cth_mincurve/seed_0,cth_mincurve,0,kinematic,100,2,0.5,9.0\r\n"
+    (out / "learning_curves.csv").write_text(legacy)
+    (row,) = evaluate_curves([], out, laps=2, every=30, workers=1)
+    assert row["completion_rate"] == "0.5" and row["checkpoint"] == ""
+    assert (out / "learning_curves.csv").read_text().splitlines()[0].endswith(",checkpoint")
 
 
 def test_a_variant_is_tabled_beside_the_published_agent_of_its_reward_signal(tmp_path):

@@ -3,15 +3,19 @@
 Each checkpoint races in its run's own task (reward signal, preset, speed rule, beams: what it trained in),
 from the start line, with the obstacles of the evaluation seed. `learning_curves.csv` holds one row per
 (run, checkpoint step): completion rate and mean lap time over the same seeded laps for every checkpoint, so
-the curves compare step by step. Rows are appended as they finish
-and a rerun skips the (run, step) pairs already there. The figure overlays the reward signals: the mean over
-a task's seeds, with the range over seeds shaded.
+the curves compare step by step. Rows are appended as they finish and a rerun skips the (run, step) pairs
+already there; each row keeps its checkpoint file's SHA-1 (the first 12 hex digits), so a run trained afresh in
+the same folder is raced again rather than tabled with its predecessor's numbers (rows written before the column
+existed are kept as they are). The figure overlays the reward signals: the mean over a task's seeds, with the
+range over seeds shaded.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
+import logging
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,7 +36,9 @@ from f1tenth_mj.rl.config import EnvConfig  # noqa: E402
 from f1tenth_mj.presets import DEFAULT_PRESET  # noqa: E402
 from f1tenth_mj.processes import worker_pool  # noqa: E402
 
-FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s")
+FIELDS = ("run", "task", "seed", "simulator", "step", "laps", "completion_rate", "mean_laptime_s", "checkpoint")
+
+log = logging.getLogger(__name__)
 
 
 def find_runs(folder: Path) -> list[Path]:
@@ -59,7 +65,32 @@ def _read(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
     with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+        return [{key: row.get(key) or "" for key in FIELDS} for row in csv.DictReader(f)]
+
+
+def _write(path: Path, rows: Sequence[dict[str, str]]) -> None:
+    """All of `rows` under FIELDS' header, replacing the file in one step (a crash leaves the old file whole)."""
+    part = path.with_name(path.name + ".part")
+    with part.open("w", newline="") as f:
+        writer = csv.DictWriter(f, FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    part.replace(path)
+
+
+def fingerprint(run: Path, step: int) -> str:
+    """The first 12 hex digits of the SHA-1 of the run's checkpoint file at `step`."""
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
+
+    return hashlib.sha1(checkpoint.checkpoint_path(run, step).read_bytes()).hexdigest()[:12]
+
+
+def _stale(row: dict[str, str]) -> bool:
+    """A row raced a checkpoint that is no longer the file at its path (its run was trained again in place)."""
+    from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
+
+    path = checkpoint.checkpoint_path(row["run"], int(row["step"]))
+    return bool(row["checkpoint"]) and path.is_file() and fingerprint(row["run"], int(row["step"])) != row["checkpoint"]
 
 
 def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
@@ -71,27 +102,34 @@ def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
     return {
         "run": str(run), "task": env_cfg.task, "seed": env_cfg.seed, "simulator": env_cfg.simulator, "step": step,
         "laps": laps, "completion_rate": result["completion_rate"], "mean_laptime_s": result["mean_laptime_s"],
+        "checkpoint": fingerprint(run, step),
     }  # fmt: skip
 
 
 def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed: int = 0, workers: int = 2,
                     up_to: int | None = None) -> list[dict[str, str]]:
     """Evaluate every checkpoint step of `runs` (at or below `up_to`) not yet in OUT/learning_curves.csv
-    (appending each row as it finishes); returns all its rows at or below `up_to`."""
+    (appending each row as it finishes; a row of an earlier checkpoint at the same path is replaced); returns
+    all its rows at or below `up_to`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "learning_curves.csv"
     rows = _read(path)
+    wanted = {str(run) for run in runs}
+    stale = [r for r in rows if r["run"] in wanted and _stale(r)]
+    for r in stale:
+        log.warning(f"{r['run']} step {r['step']}: its checkpoint changed since it was raced; racing it again")
+    if stale or not path.is_file() or path.read_text().partition("\n")[0] != ",".join(FIELDS):
+        rows = [r for r in rows if r not in stale]
+        _write(path, rows)
     done = {(r["run"], int(r["step"])) for r in rows}
-    if not path.is_file():
-        path.write_text(",".join(FIELDS) + "\n")
     todo = [(run, step) for run in runs for step in checkpoint_steps(run, every, up_to) if (str(run), step) not in done]
     with worker_pool(workers, "forkserver") as pool:
         futures = [pool.submit(evaluate_checkpoint, run, step, laps, seed) for run, step in todo]
         for future in concurrent.futures.as_completed(futures):
             row = future.result()
             with path.open("a", newline="") as f:
-                csv.DictWriter(f, FIELDS).writerow(row)
+                csv.DictWriter(f, FIELDS, lineterminator="\n").writerow(row)
             rows.append({k: str(v) for k, v in row.items()})
     return [r for r in rows if up_to is None or int(r["step"]) <= up_to]
 
