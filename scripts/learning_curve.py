@@ -8,7 +8,7 @@ missing. The last line printed is a JSON summary.
     python scripts/learning_curve.py results/learning/runs/paper_code --out results/learning \
         --versus-authors results/paper_agents/paper_code_kinematic.json   # beside the published agents
 
---versus-authors also writes versus_authors.md (and, with --readme, the README's versus_authors block): each
+--versus-authors also writes versus_authors.md (and, with --readme, the README's --versus-block block): each
 reward signal's runs beside the paper's published agent of that reward signal in the same preset and simulator
 (the rows of scripts/paper_agents.py), in the authors' simulator and in the paper's table.
 """
@@ -42,6 +42,8 @@ def main() -> None:
     parser.add_argument("--block", default="ablation", help="Name of the --readme block (<!-- NAME:begin -->).")
     parser.add_argument("--versus-authors", type=Path, default=None, metavar="ROWS_JSON",
                         help="scripts/paper_agents.py rows of the published agents to table ours beside.")
+    parser.add_argument("--versus-block", default="versus_authors",
+                        help="Name of the --readme block that --versus-authors writes.")
     parser.add_argument("--agents-dir", type=Path, default=Path("../shared/paper_agents"),
                         help="Folder of the published agents' README (the authors' and the paper's results).")
     args = parser.parse_args()
@@ -49,7 +51,7 @@ def main() -> None:
         try:
             check_block(args.readme, args.block)
             if args.versus_authors is not None:
-                check_block(args.readme, "versus_authors")
+                check_block(args.readme, args.versus_block)
         except ValueError as error:
             parser.error(str(error))
     if args.versus_authors is not None:
@@ -73,7 +75,7 @@ def main() -> None:
         versus = versus_authors(final_rows(rows), fidelity, authors_results(args.agents_dir))
         (args.out / "versus_authors.md").write_text(versus)
         if args.readme is not None:
-            replace_block(args.readme, "versus_authors", f"Made by `{command}`.\n\n{versus}")
+            replace_block(args.readme, args.versus_block, f"Made by `{command}`.\n\n{versus}")
     last = {}
     for r in rows:
         if int(r["step"]) >= last.get(r["run"], {"step": -1})["step"]:
