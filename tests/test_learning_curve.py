@@ -2,6 +2,8 @@
 
 import csv
 
+import pytest
+
 from f1tenth_mj.evaluation.learning_curve import (
     evaluate_curves,
     final_rows,
@@ -87,3 +89,13 @@ def test_a_variant_is_tabled_beside_the_published_agent_of_its_reward_signal(tmp
     table = versus_authors([final], fidelity, authors)
     assert ("| ModRefCth (cth_mincurve) | ours, 100, 2 x 10 | 80.0% (70.0-90.0) / 9.00 s | 95.0% / 8.70 s | "
             "96.2% / 8.70 s | 94.3% / 8.8 s |") in table
+
+
+def test_a_run_without_checkpoints_is_found_and_a_folder_without_runs_is_refused(tmp_path):
+    run = tmp_path / "variant" / "cth_mincurve" / "seed_0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    assert find_runs(tmp_path) == [run]  # tabled from the rows already kept
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no training run"):
+        find_runs(tmp_path / "empty")

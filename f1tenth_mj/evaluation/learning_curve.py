@@ -42,14 +42,19 @@ log = logging.getLogger(__name__)
 
 
 def find_runs(folder: Path) -> list[Path]:
-    """The training run folders (those with a config.json and checkpoints) at or below `folder`, sorted."""
+    """The training run folders (those with a config.json) at or below `folder`, sorted. A run whose checkpoints
+    were not kept (a clone holds only the committed ones) is tabled from the rows already in learning_curves.csv."""
     folder = Path(folder)
     from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only where runs are read)
 
     candidates = [folder] if (folder / "config.json").is_file() else [p.parent for p in folder.rglob("config.json")]
-    runs = sorted(p for p in candidates if checkpoint.checkpoint_steps(p))
+    runs = sorted(candidates)
     if not runs:
-        raise ValueError(f"no training run with checkpoints (config.json + checkpoints/step_N.pt) in {folder}")
+        raise ValueError(f"no training run (a folder with config.json) in {folder}")
+    bare = [run for run in runs if not checkpoint.checkpoint_steps(run)]
+    if bare:
+        log.warning(f"{len(bare)} of the {len(runs)} runs in {folder} keep no checkpoints: only their rows already "
+                    "in learning_curves.csv are tabled")
     return runs
 
 
