@@ -120,7 +120,9 @@ def run(args, finished: dict[str, list[benchmark.Episode]], keep) -> tuple[list[
         setup = benchmark.setup_from_flags(spec.name, args)
         start = time.perf_counter()
         ended = list(finished.get(spec.name, ()))
-        with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr) as bar:
+        # Redrawn at every episode (not tqdm's 0.1 s at the least), so that a fast one's completion is shown too.
+        with tqdm(total=args.laps, desc=spec.name, disable=args.no_progress, file=sys.stderr, mininterval=0,
+                  miniters=1) as bar:
 
             def kept(episode: benchmark.Episode) -> None:
                 keep(episode)
