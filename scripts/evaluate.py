@@ -3,6 +3,7 @@
     python scripts/evaluate.py pure_pursuit follow_the_gap --track ../shared/maps/porto/porto.yaml --out results/b1
     python scripts/evaluate.py pure_pursuit --maps-dir ../shared/maps --track Spielberg --obstacles --out results/b2
     python scripts/evaluate.py runs/cth --obstacles --out results/b2_cth   # a training run brings its own track
+    python scripts/evaluate.py runs/cth/seed_0+runs/cth/seed_1+runs/cth/seed_2 --obstacles --out results/b2_ens
 
 Benchmark 1 is the default (no obstacles, lap time); Benchmark 2 is --obstacles. The summary JSON is printed last.
 """
@@ -41,7 +42,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="pure_pursuit, follow_the_gap, search (an oracle that knows the squares; kinematic "
                              "only), search_in_sight (one that knows those within the range finder's reach), "
                              "search_fine and search_fine_in_sight (the same, choosing among finer corrections), or "
-                             "a training run directory (RUN_DIR[:CHECKPOINT])")
+                             "a training run directory (RUN_DIR[:CHECKPOINT]), or runs of one task joined by + "
+                             "(an ensemble driving by the median of their actions)")
     benchmark.add_setup_flags(parser)
     # A training run brings its own track and simulator (its config.json): --track is needed only without one.
     actions = {action.dest: action for action in parser._actions}

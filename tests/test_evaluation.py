@@ -387,3 +387,39 @@ def test_a_protocol_runs_map_resolves_from_its_results_folder_and_other_runs_kee
     assert not os.path.isabs(found)  # results name no absolute paths
     assert os.path.abspath(found) == str((tmp_path / "maps" / "porto.yaml").resolve())
     assert run_track(run, "oval_small") == "oval_small"
+
+
+def test_an_ensemble_drives_by_the_median_of_its_members_actions_and_refuses_other_tasks(run_dir, tmp_path):
+    torch = pytest.importorskip("torch")
+    import tasks
+    from f1tenth_mj.rl import checkpoint
+
+    members = []
+    for k in range(3):
+        member = tmp_path / f"seed_{k}"
+        shutil.copytree(run_dir, member)
+        path = checkpoint.checkpoint_path(member, 100)
+        saved = torch.load(path)
+        saved["actor"] = {name: value + 0.1 * k * torch.randn_like(value) for name, value in saved["actor"].items()}
+        torch.save(saved, path)
+        members.append(f"{member}:100")
+    name = "+".join(members)
+    ensemble = AgentSpec.parse(name)
+    assert ensemble.task == "cth_mincurve" and len(ensemble.others) == 2
+    env = tasks.load("cth_mincurve", track=TRACK, simulator="kinematic")
+    observation = env.reset().observation
+    actions = [AgentSpec.parse(member).policy()(observation) for member in members]
+    assert len({float(a[0]) for a in actions}) == 3  # three different actors
+    assert np.allclose(ensemble.policy()(observation), np.median(actions, axis=0))
+    episodes = benchmark.evaluate(_setup(name), laps=2, workers=1)
+    assert len(episodes) == 2 and all(e.agent == name for e in episodes)
+
+    other = tmp_path / "other_task"
+    shutil.copytree(run_dir, other)
+    config = json.loads((other / "config.json").read_text())
+    config["env"]["task"] = "cth_centerline"
+    (other / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="has task 'cth_centerline'"):
+        AgentSpec.parse(f"{members[0]}+{other}")
+    with pytest.raises(ValueError, match="every member must be a training run"):
+        AgentSpec.parse(f"{members[0]}+pure_pursuit")

@@ -2,8 +2,11 @@
 `search` (an oracle that knows the obstacles: planners.search; `search_in_sight` knows those within the range
 finder's reach; `search_fine` and `search_fine_in_sight` the same, choosing among finer corrections), or a
 training run directory, optionally
-`RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically. Every agent acts at the
-planner rate (every `SimConfig.planner_every` control steps).
+`RUN_DIR:CHECKPOINT`, whose actor drives the modification planner deterministically, or an ensemble of runs
+`RUN_DIR[:CHECKPOINT]+RUN_DIR[:CHECKPOINT]+...`, which drives by the median of its actors' actions (runs of one
+task and environment, say several seeds of a variant: the median keeps the side most of them pass a square on,
+where a mean could steer between two of them into it). Every agent acts at the planner rate (every
+`SimConfig.planner_every` control steps).
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ import dataclasses
 import json
 import os
 from pathlib import Path
+
+import numpy as np
 
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
@@ -60,22 +65,51 @@ def beams_read(meta: dict) -> int:
     return meta["obs_dim"] - (len(POLICY_KEYS) - 1)
 
 
+ENSEMBLE_SEPARATOR = "+"
+"""Joins the runs of an ensemble agent's name."""
+
+
+class MedianPolicy:
+    """Several trained actors as one agent: the median of their actions (checkpoint.Policy's meta and interface,
+    of the first; no member reads a privileged observation)."""
+
+    def __init__(self, policies):
+        self.policies = list(policies)
+        self.meta = self.policies[0].meta
+        self.privileged = False
+
+    def __call__(self, observation) -> np.ndarray:
+        return np.median([policy(observation) for policy in self.policies], axis=0).astype(np.float32)
+
+
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
-    """A parsed agent name: a baseline, or a run directory with an optional checkpoint."""
+    """A parsed agent name: a baseline, a run directory with an optional checkpoint, or an ensemble of those."""
 
     name: str
     """As given on the command line."""
     run_dir: Path | None = None
-    """Training run directory, None for a baseline."""
+    """Training run directory, None for a baseline (an ensemble's first run: its task and environment)."""
     checkpoint: str | None = None
     """Checkpoint file of the run (None: its final one)."""
+    others: tuple["AgentSpec", ...] = ()
+    """An ensemble's other runs; empty for one run or a baseline."""
 
     @classmethod
     def parse(cls, text: str) -> "AgentSpec":
-        """`pure_pursuit`, `follow_the_gap`, `search`, `RUN_DIR` or `RUN_DIR:CHECKPOINT`."""
+        """`pure_pursuit`, `follow_the_gap`, `search`, `RUN_DIR`, `RUN_DIR:CHECKPOINT`, or runs joined by `+`."""
         if text in BASELINES + ORACLES:
             return cls(text)
+        if ENSEMBLE_SEPARATOR in text:
+            first, *others = [cls.parse(part) for part in text.split(ENSEMBLE_SEPARATOR)]
+            if first.run_dir is None or any(other.run_dir is None for other in others):
+                raise ValueError(f"ensemble {text!r}: every member must be a training run, not a baseline or oracle")
+            for other in others:
+                for key in ("task", "track", "simulator", "preset", "preset_changes", "speed_rule", "num_beams"):
+                    if other.env().get(key) != first.env().get(key):
+                        raise ValueError(f"ensemble {text!r}: {other.run_dir} has {key} {other.env().get(key)!r}, "
+                                         f"{first.run_dir} {first.env().get(key)!r}")
+            return dataclasses.replace(first, name=text, others=tuple(others))
         run_dir, _, checkpoint = text.partition(":")
         if not (Path(run_dir) / "config.json").is_file():
             raise ValueError(
@@ -156,17 +190,26 @@ class AgentSpec:
     def policy(self, act_by: str = "actor"):
         """The run's deterministic actor, driving a task from its observations (checkpoint.Policy); with
         act_by="critic" its twin critics' best action instead (checkpoint.CriticPolicy), with act_by="target" its
-        target actor (diagnostics)."""
+        target actor (diagnostics). An ensemble's: the median of its members' (MedianPolicy)."""
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
 
         if act_by not in ACTING:
             raise ValueError(f"unknown act_by {act_by!r}; choose one of {', '.join(ACTING)}")
         load = {"actor": checkpoint.load_policy, "critic": checkpoint.load_critic_policy,
                 "target": checkpoint.load_target_policy}[act_by]
-        return load(self.checkpoint_file(), self.run_meta())
+        policy = load(self.checkpoint_file(), self.run_meta())
+        if not self.others:
+            return policy
+        policies = [policy, *(other.policy(act_by) for other in self.others)]
+        if any(member.privileged for member in policies):
+            raise ValueError(f"ensemble {self.name!r}: a member reads the privileged observation; ensembles take "
+                             "actors that read the policy vector alone")
+        return MedianPolicy(policies)
 
     def check(self) -> None:
         """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against
-        config.json), so that a foreign checkpoint is never evaluated under the run's name."""
+        config.json), so that a foreign checkpoint is never evaluated under the run's name; every member's too."""
         if self.run_dir is not None:
             self.sim_config()
+        for other in self.others:
+            other.check()
