@@ -173,18 +173,18 @@ def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]
 
 
 def run_names(specs: list[AgentSpec]) -> list[str]:
-    """Each baseline's name, or run's folder name (not its path) with its checkpoint if one is named; runs whose
-    folders share a name are told apart by their parent folder, so no figure replaces another's."""
-    folders = [spec.run_dir.resolve().name for spec in specs if spec.run_dir is not None]
+    """Each baseline's name, or run's folder name (not its path) with its checkpoint if one is named, an
+    ensemble's its members' joined by +; runs whose folders share a name are told apart by their parent folder,
+    so no figure replaces another's."""
+    runs = [run for spec in specs if spec.run_dir is not None for run in (spec, *spec.others)]
+    folders = [run.run_dir.resolve().name for run in runs]
 
-    def name(spec: AgentSpec) -> str:
-        if spec.run_dir is None:
-            return spec.name
-        folder = spec.run_dir.resolve()
+    def run_name(run: AgentSpec) -> str:
+        folder = run.run_dir.resolve()
         parent = f"{folder.parent.name}_" if folders.count(folder.name) > 1 else ""
-        return parent + folder.name + (f":{spec.checkpoint}" if spec.checkpoint else "")
+        return parent + folder.name + (f":{run.checkpoint}" if run.checkpoint else "")
 
-    return [name(spec) for spec in specs]
+    return [spec.name if spec.run_dir is None else "+".join(map(run_name, (spec, *spec.others))) for spec in specs]
 
 
 def _file_name(name: str) -> str:
