@@ -174,8 +174,8 @@ def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]
 
 def run_names(specs: list[AgentSpec]) -> list[str]:
     """Each baseline's name, or run's folder name (not its path) with its checkpoint if one is named, an
-    ensemble's its members' joined by +; runs whose folders share a name are told apart by their parent folder,
-    so no figure replaces another's."""
+    ensemble's its first member's and +N, its N others (file names have a length limit); runs whose folders share
+    a name are told apart by their parent folder, so no figure replaces another's."""
     runs = [run for spec in specs if spec.run_dir is not None for run in (spec, *spec.others)]
     folders = [run.run_dir.resolve().name for run in runs]
 
@@ -184,7 +184,8 @@ def run_names(specs: list[AgentSpec]) -> list[str]:
         parent = f"{folder.parent.name}_" if folders.count(folder.name) > 1 else ""
         return parent + folder.name + (f":{run.checkpoint}" if run.checkpoint else "")
 
-    return [spec.name if spec.run_dir is None else "+".join(map(run_name, (spec, *spec.others))) for spec in specs]
+    return [spec.name if spec.run_dir is None else run_name(spec) + (f"+{len(spec.others)}" if spec.others else "")
+            for spec in specs]
 
 
 def _file_name(name: str) -> str:

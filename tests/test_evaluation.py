@@ -249,7 +249,7 @@ def test_figure_names_are_run_folders_told_apart_by_their_parents(tmp_path, run_
     assert run_names(specs) == ["follow_the_gap", "kinematic_cth", "mujoco_cth:100"]
     assert run_names(specs[1:2]) == ["cth"]
     ensemble = AgentSpec.parse(f"{tmp_path / 'kinematic' / 'cth'}:100+{tmp_path / 'mujoco' / 'cth'}:100")
-    assert run_names([ensemble]) == ["kinematic_cth:100+mujoco_cth:100"]
+    assert run_names([ensemble]) == ["kinematic_cth:100+1"]
 
 
 def test_finished_episodes_are_kept_and_only_the_others_run(pure_pursuit_episodes):
