@@ -67,6 +67,8 @@ def beams_read(meta: dict) -> int:
 
 ENSEMBLE_SEPARATOR = "+"
 """Joins the runs of an ensemble agent's name."""
+ENSEMBLE_SHARED = ("task", "track", "simulator", "preset", "preset_changes", "speed_rule", "num_beams")
+"""The settings of config.json's env that an ensemble's members must share: what they race in."""
 
 
 class MedianPolicy:
@@ -104,11 +106,17 @@ class AgentSpec:
             first, *others = [cls.parse(part) for part in text.split(ENSEMBLE_SEPARATOR)]
             if first.run_dir is None or any(other.run_dir is None for other in others):
                 raise ValueError(f"ensemble {text!r}: every member must be a training run, not a baseline or oracle")
+            for member in (first, *others):
+                if member._config()["network"].get("privileged_actor", False):
+                    raise ValueError(f"ensemble {text!r}: {member.run_dir} has an actor that reads the privileged "
+                                     "observation; ensembles take actors that read the policy vector alone")
+            shared = {key: first.env().get(key) for key in ENSEMBLE_SHARED}
             for other in others:
-                for key in ("task", "track", "simulator", "preset", "preset_changes", "speed_rule", "num_beams"):
-                    if other.env().get(key) != first.env().get(key):
-                        raise ValueError(f"ensemble {text!r}: {other.run_dir} has {key} {other.env().get(key)!r}, "
-                                         f"{first.run_dir} {first.env().get(key)!r}")
+                env = other.env()
+                for key, value in shared.items():
+                    if env.get(key) != value:
+                        raise ValueError(f"ensemble {text!r}: {other.run_dir} has {key} {env.get(key)!r}, "
+                                         f"{first.run_dir} {value!r}")
             return dataclasses.replace(first, name=text, others=tuple(others))
         run_dir, _, checkpoint = text.partition(":")
         if not (Path(run_dir) / "config.json").is_file():
@@ -200,11 +208,7 @@ class AgentSpec:
         policy = load(self.checkpoint_file(), self.run_meta())
         if not self.others:
             return policy
-        policies = [policy, *(other.policy(act_by) for other in self.others)]
-        if any(member.privileged for member in policies):
-            raise ValueError(f"ensemble {self.name!r}: a member reads the privileged observation; ensembles take "
-                             "actors that read the policy vector alone")
-        return MedianPolicy(policies)
+        return MedianPolicy([policy, *(other.policy(act_by) for other in self.others)])
 
     def check(self) -> None:
         """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against

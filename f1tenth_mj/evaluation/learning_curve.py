@@ -73,6 +73,11 @@ def _read(path: Path) -> list[dict[str, str]]:
         return [{key: row.get(key) or "" for key in FIELDS} for row in csv.DictReader(f)]
 
 
+def _header(path: Path) -> str:
+    with path.open(newline="") as f:
+        return f.readline().rstrip("\r\n")
+
+
 def _write(path: Path, rows: Sequence[dict[str, str]]) -> None:
     """All of `rows` under FIELDS' header, replacing the file in one step (a crash leaves the old file whole)."""
     part = path.with_name(path.name + ".part")
@@ -94,8 +99,9 @@ def _stale(row: dict[str, str]) -> bool:
     """A row raced a checkpoint that is no longer the file at its path (its run was trained again in place)."""
     from f1tenth_mj.rl import checkpoint  # noqa: PLC0415
 
-    path = checkpoint.checkpoint_path(row["run"], int(row["step"]))
-    return bool(row["checkpoint"]) and path.is_file() and fingerprint(row["run"], int(row["step"])) != row["checkpoint"]
+    run, step = row["run"], int(row["step"])
+    kept = checkpoint.checkpoint_path(run, step).is_file()
+    return bool(row["checkpoint"]) and kept and fingerprint(run, step) != row["checkpoint"]
 
 
 def evaluate_checkpoint(run: Path, step: int, laps: int, seed: int) -> dict:
@@ -124,7 +130,7 @@ def evaluate_curves(runs: Sequence[Path], out: Path, laps: int, every: int, seed
     stale = [r for r in rows if r["run"] in wanted and _stale(r)]
     for r in stale:
         log.warning(f"{r['run']} step {r['step']}: its checkpoint changed since it was raced; racing it again")
-    if stale or not path.is_file() or path.read_text().partition("\n")[0] != ",".join(FIELDS):
+    if stale or not path.is_file() or _header(path) != ",".join(FIELDS):
         rows = [r for r in rows if r not in stale]
         _write(path, rows)
     done = {(r["run"], int(r["step"])) for r in rows}
