@@ -67,7 +67,8 @@ def check_env(config: TrainConfig) -> None:
     if config.network.init_from:
         checkpoint.member_checkpoint(config.network.init_from, config.env.task, config.env.seed)
     if config.collector.teacher not in ORACLE_TEACHERS:
-        checkpoint.member_checkpoint(config.collector.teacher, config.env.task, config.env.seed, "collector.teacher")
+        for part in config.collector.teacher.split(checkpoint.TEACHER_SEPARATOR):
+            checkpoint.member_checkpoint(part, config.env.task, config.env.seed, "collector.teacher")
 
 
 def members(out: Path, base: TrainConfig, tasks: list[str] | None, seeds: list[int] | None):

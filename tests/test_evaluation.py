@@ -425,8 +425,3 @@ def test_an_ensemble_drives_by_the_median_of_its_members_actions_and_refuses_oth
         AgentSpec.parse(f"{members[0]}+{other}")
     with pytest.raises(ValueError, match="every member must be a training run"):
         AgentSpec.parse(f"{members[0]}+pure_pursuit")
-    config = json.loads((other / "config.json").read_text())
-    config["env"]["task"], config["network"]["privileged_actor"] = "cth_mincurve", True
-    (other / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="reads the privileged observation"):
-        AgentSpec.parse(f"{members[0]}+{other}")

@@ -386,7 +386,7 @@ def test_the_fine_oracle_in_sight_labels_a_privileged_actor_s_states(tmp_path, m
     labels = torch.load(checkpoint.replay_path(tmp_path / "a", 120), weights_only=True)["demonstrations"]
     assert len(labels["action"]) == 20
     assert set(labels["action"].reshape(-1).tolist()) <= set(search.FINE_CORRECTIONS)
-    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine or RUN_DIR:STEP, got 'serch'"):
+    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine, RUN_DIR:STEP or RUN_DIR:STEP\\+RUN_DIR:STEP\\+..., got 'serch'"):
         TrainConfig(collector=CollectorConfig(label_every=1, teacher="serch"), optim=OptimConfig(bc_weight=1.0))
 
 

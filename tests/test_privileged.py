@@ -200,7 +200,7 @@ def test_a_teacher_labels_every_state_its_pupil_drives_into_with_its_own_action(
     wide = dataclasses.replace(_pupil(100, f"{teacher}:100"), env=dataclasses.replace(_config(100).env, num_beams=10))
     with pytest.raises(ValueError, match="reads 24 policy entries and acts with 1; this run's actor reads 14"):
         train_population([wide], [tmp_path / "wide"])
-    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine or RUN_DIR:STEP, got 'runs/a'"):
+    with pytest.raises(ValueError, match="collector.teacher must be one of search, search_fine, RUN_DIR:STEP or RUN_DIR:STEP\\+RUN_DIR:STEP\\+..., got 'runs/a'"):
         TrainConfig(collector=CollectorConfig(label_every=1, teacher="runs/a"), optim=OptimConfig(bc_weight=1.0))
     with pytest.raises(ValueError, match="needs collector.label_every > 0"):
         TrainConfig(collector=CollectorConfig(teacher="runs/a:10"))
@@ -210,3 +210,24 @@ def test_a_teacher_labels_every_state_its_pupil_drives_into_with_its_own_action(
     # Unlike the search oracle, a trained teacher labels in MuJoCo too.
     TrainConfig(env=EnvConfig(simulator="mujoco"), collector=CollectorConfig(label_every=1, teacher="runs/a:10"),
                 optim=OptimConfig(bc_weight=1.0))
+
+
+def test_an_ensemble_of_privileged_teachers_labels_with_the_median_of_their_actions_and_races(tmp_path):
+    teachers = [tmp_path / f"teacher_{seed}" for seed in range(3)]
+    configs = [_config(100, TEACHER_NET) for _ in teachers]
+    train_population([dataclasses.replace(c, env=dataclasses.replace(c.env, seed=seed)) for seed, c in enumerate(configs)],
+                     teachers)
+    source = "+".join(f"{teacher}:100" for teacher in teachers)
+    pupil = tmp_path / "pupil"
+    train_population([_pupil(100, source)], [pupil])
+    demonstrations = torch.load(checkpoint.replay_path(pupil, 100), weights_only=True)["demonstrations"]
+    observations = demonstrations["observation"]
+    with torch.no_grad():
+        actions = torch.stack([checkpoint.load_policy(checkpoint.checkpoint_path(t, 100)).actor(
+            TensorDict(observation=observations, batch_size=[len(observations)]))["action"] for t in teachers])
+    assert (actions[0] != actions[1]).any()  # three different teachers
+    torch.testing.assert_close(demonstrations["action"], actions.median(dim=0).values, rtol=1e-5, atol=1e-6)
+    # The same ensemble races as one agent, each member bound to the task it drives.
+    name = "+".join(f"{teacher}:100" for teacher in teachers)
+    episode = Evaluator(Setup(agent=name, track="oval_small", simulator="kinematic", obstacles=True, seed=0)).episode(0)
+    assert episode.outcome in ("completed", "crashed", "timeout") and episode.time > 0

@@ -71,19 +71,6 @@ ENSEMBLE_SHARED = ("task", "track", "simulator", "preset", "preset_changes", "sp
 """The settings of config.json's env that an ensemble's members must share: what they race in."""
 
 
-class MedianPolicy:
-    """Several trained actors as one agent: the median of their actions (checkpoint.Policy's meta and interface,
-    of the first; no member reads a privileged observation)."""
-
-    def __init__(self, policies):
-        self.policies = list(policies)
-        self.meta = self.policies[0].meta
-        self.privileged = False
-
-    def __call__(self, observation) -> np.ndarray:
-        return np.median([policy(observation) for policy in self.policies], axis=0).astype(np.float32)
-
-
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
     """A parsed agent name: a baseline, a run directory with an optional checkpoint, or an ensemble of those."""
@@ -106,10 +93,6 @@ class AgentSpec:
             first, *others = [cls.parse(part) for part in text.split(ENSEMBLE_SEPARATOR)]
             if first.run_dir is None or any(other.run_dir is None for other in others):
                 raise ValueError(f"ensemble {text!r}: every member must be a training run, not a baseline or oracle")
-            for member in (first, *others):
-                if member._config()["network"].get("privileged_actor", False):
-                    raise ValueError(f"ensemble {text!r}: {member.run_dir} has an actor that reads the privileged "
-                                     "observation; ensembles take actors that read the policy vector alone")
             shared = {key: first.env().get(key) for key in ENSEMBLE_SHARED}
             for other in others:
                 env = other.env()
@@ -198,7 +181,7 @@ class AgentSpec:
     def policy(self, act_by: str = "actor"):
         """The run's deterministic actor, driving a task from its observations (checkpoint.Policy); with
         act_by="critic" its twin critics' best action instead (checkpoint.CriticPolicy), with act_by="target" its
-        target actor (diagnostics). An ensemble's: the median of its members' (MedianPolicy)."""
+        target actor (diagnostics). An ensemble's: the median of its members' (checkpoint.MedianPolicy)."""
         from f1tenth_mj.rl import checkpoint  # noqa: PLC0415  (torch only for trained agents)
 
         if act_by not in ACTING:
@@ -208,7 +191,7 @@ class AgentSpec:
         policy = load(self.checkpoint_file(), self.run_meta())
         if not self.others:
             return policy
-        return MedianPolicy([policy, *(other.policy(act_by) for other in self.others)])
+        return checkpoint.MedianPolicy([policy, *(other.policy(act_by) for other in self.others)])
 
     def check(self) -> None:
         """Fails unless the agent can be built: a readable checkpoint of this very run (its own meta against

@@ -249,7 +249,11 @@ class CriticPolicy:
         self.actions = torch.linspace(-1.0, 1.0, candidates).reshape(1, -1, 1).expand(2, -1, meta["action_dim"])
 
     def __call__(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
-        vector = torch.from_numpy(policy_vector(observation))
+        return self.act(policy_vector(observation))
+
+    def act(self, vector: np.ndarray) -> np.ndarray:
+        """The critics' best candidate action for a policy vector."""
+        vector = torch.from_numpy(vector)
         observations = vector.expand(*self.actions.shape[:2], vector.numel())
         with torch.no_grad():
             values = self.critic(TensorDict(action=self.actions, observation=observations))["state_action_value"]
@@ -295,16 +299,52 @@ def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     return Policy(actor, meta)
 
 
-def load_teacher(source: str, task: str, seed: int, env, obs_dim: int, action_dim: int) -> Policy:
-    """The actor of collector.teacher's RUN_DIR:STEP for a member of this task and seed (member_checkpoint), bound
-    to the member's task `env` if it reads the privileged observation; refused unless it reads and acts as this
-    run's actor does."""
-    path = member_checkpoint(source, task, seed, "collector.teacher")
-    teacher = load_policy(path)
-    shape = (teacher.meta["obs_dim"], teacher.meta["action_dim"])
-    if shape != (obs_dim, action_dim):
-        raise ValueError(f"collector.teacher {source!r}: {path} reads {shape[0]} policy entries and acts with "
-                         f"{shape[1]}; this run's actor reads {obs_dim} and acts with {action_dim}")
+class MedianPolicy:
+    """Several trained actors as one agent: the median of their actions (the median keeps the side most of them
+    pass a square on, where a mean could steer between two of them into it). Policy's interface, the first
+    member's meta; members that read the privileged observation are bound with it."""
+
+    def __init__(self, policies):
+        self.policies = list(policies)
+        self.meta = self.policies[0].meta
+
+    @property
+    def privileged(self) -> bool:
+        """Whether a member reads the task's privileged observation (bind before acting)."""
+        return any(policy.privileged for policy in self.policies)
+
+    def bind(self, env) -> None:
+        """Bind every member that reads the privileged observation to the task `env` it drives."""
+        for policy in self.policies:
+            if policy.privileged:
+                policy.bind(env)
+
+    def __call__(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        return self.act(policy_vector(observation))
+
+    def act(self, vector: np.ndarray) -> np.ndarray:
+        """The median of the members' actions for a policy vector."""
+        return np.median([policy.act(vector) for policy in self.policies], axis=0).astype(np.float32)
+
+
+TEACHER_SEPARATOR = "+"
+"""Joins the actors of an ensemble teacher (collector.teacher `RUN_DIR:STEP+RUN_DIR:STEP+...`)."""
+
+
+def load_teacher(source: str, task: str, seed: int, env, obs_dim: int, action_dim: int) -> Policy | MedianPolicy:
+    """The actor of collector.teacher's RUN_DIR:STEP for a member of this task and seed (member_checkpoint), or
+    the median of several joined by `+` (an ensemble teacher, say every seed of a variant), bound to the member's
+    task `env` if it reads the privileged observation; refused unless each reads and acts as this run's actor."""
+    teachers = []
+    for part in source.split(TEACHER_SEPARATOR):
+        path = member_checkpoint(part, task, seed, "collector.teacher")
+        teacher = load_policy(path)
+        shape = (teacher.meta["obs_dim"], teacher.meta["action_dim"])
+        if shape != (obs_dim, action_dim):
+            raise ValueError(f"collector.teacher {source!r}: {path} reads {shape[0]} policy entries and acts with "
+                             f"{shape[1]}; this run's actor reads {obs_dim} and acts with {action_dim}")
+        teachers.append(teacher)
+    teacher = teachers[0] if len(teachers) == 1 else MedianPolicy(teachers)
     if teacher.privileged:
         teacher.bind(env)
     return teacher

@@ -108,7 +108,8 @@ class CollectorConfig:
     teacher: str = "search"
     """Who labels (label_every): search, the search oracle (planners.search; kinematic only), search_fine, the same
     choosing among its finer corrections (it is also the warm-up's oracle), or RUN_DIR:STEP, a
-    trained actor reading the same policy vector, in a population folder each member's own task and seed's run; a
+    trained actor reading the same policy vector, in a population folder each member's own task and seed's run
+    (several joined by `+`: the median of their actions, an ensemble teacher); a
     privileged actor's (network.privileged_actor) distils what it knows of the squares into an actor that sees them
     only through its beams (learning by cheating, Chen et al. 2019)."""
     oracle_in_sight: bool = False
@@ -268,8 +269,9 @@ class TrainConfig:
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
-        if network_teacher and not is_run_step(teacher):
-            raise ValueError(f"collector.teacher must be one of {', '.join(ORACLE_TEACHERS)} or RUN_DIR:STEP, got {teacher!r}")
+        if network_teacher and not all(is_run_step(part) for part in teacher.split("+")):
+            raise ValueError(f"collector.teacher must be one of {', '.join(ORACLE_TEACHERS)}, RUN_DIR:STEP or "
+                             f"RUN_DIR:STEP+RUN_DIR:STEP+..., got {teacher!r}")
         if network_teacher and not self.collector.label_every:
             raise ValueError(f"collector.teacher {teacher!r} labels the states after the warm-up: it needs "
                              "collector.label_every > 0")
