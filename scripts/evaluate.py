@@ -71,7 +71,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         get_preset(args.preset or DEFAULT_PRESET, args.preset_changes)
         if args.act_by != "actor" and any(spec.run_dir is None for spec in args.specs):
             raise ValueError(f"--act-by {args.act_by} needs trained runs; a baseline has no trained networks")
-        privileged = [spec.name for spec in args.specs if spec.run_dir is not None and spec.privileged]
+        privileged = [member.run_dir for spec in args.specs if spec.run_dir is not None
+                      for member in (spec, *spec.others) if member.privileged]
         if args.act_by == "critic" and privileged:
             raise ValueError(f"--act-by critic: {privileged[0]} has privileged critics, which read what no evaluation "
                              "gives them; evaluate its actor")

@@ -126,6 +126,11 @@ def test_a_privileged_run_stores_what_its_critics_read_resumes_exactly_and_evalu
     # Critics start only from critics that read the same inputs; mirrored batches have no privileged mirror image.
     plain = dataclasses.replace(_config(100), network=dataclasses.replace(NET, privileged_critic=False))
     train_population([plain], [tmp_path / "plain"])
+    with pytest.raises(SystemExit) as exit_:  # an ensemble is refused for any privileged member, not only its first
+        cli_errors.run(runpy.run_path(str(REPO / "scripts" / "evaluate.py"))["main"],
+                       [f"{tmp_path / 'plain'}:100+{run}:200", "--act-by", "critic", "--laps", "1",
+                        "--out", str(tmp_path / "eval_ensemble")])
+    assert exit_.value.code == 2 and f"{run} has privileged critics" in capsys.readouterr().err
     starting = dataclasses.replace(NET, init_from=f"{tmp_path / 'plain'}:100")
     with pytest.raises(ValueError, match="has privileged_critic=False but this run has privileged_critic=True"):
         train_population([_config(100, starting)], [tmp_path / "start"])
