@@ -67,8 +67,7 @@ def check_env(config: TrainConfig) -> None:
     if config.network.init_from:
         checkpoint.member_checkpoint(config.network.init_from, config.env.task, config.env.seed)
     if config.collector.teacher not in ORACLE_TEACHERS:
-        for part in config.collector.teacher.split(checkpoint.TEACHER_SEPARATOR):
-            checkpoint.member_checkpoint(part, config.env.task, config.env.seed, "collector.teacher")
+        checkpoint.teacher_checkpoints(config.collector.teacher, config.env.task, config.env.seed)
 
 
 def members(out: Path, base: TrainConfig, tasks: list[str] | None, seeds: list[int] | None):

@@ -16,13 +16,11 @@ import json
 import os
 from pathlib import Path
 
-import numpy as np
-
 from f1tenth_mj.planners.follow_the_gap import FollowTheGap
 from f1tenth_mj.planners.modification import POLICY_KEYS, ModificationPlanner
 from f1tenth_mj.planners.search import ORACLES
 from f1tenth_mj.presets import Preset
-from f1tenth_mj.rl.config import EnvConfig
+from f1tenth_mj.rl.config import ENSEMBLE_SEPARATOR, EnvConfig
 from f1tenth_mj.sim.base import SimConfig, SimState
 
 BASELINES = ("pure_pursuit", "follow_the_gap")
@@ -65,8 +63,6 @@ def beams_read(meta: dict) -> int:
     return meta["obs_dim"] - (len(POLICY_KEYS) - 1)
 
 
-ENSEMBLE_SEPARATOR = "+"
-"""Joins the runs of an ensemble agent's name."""
 ENSEMBLE_SHARED = ("task", "track", "simulator", "preset", "preset_changes", "speed_rule", "num_beams")
 """The settings of config.json's env that an ensemble's members must share: what they race in."""
 

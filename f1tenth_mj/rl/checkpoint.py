@@ -24,7 +24,7 @@ from tensordict import TensorDict
 
 from f1tenth_mj import files
 from f1tenth_mj.planners.modification import policy_vector
-from f1tenth_mj.rl.config import NetworkConfig
+from f1tenth_mj.rl.config import ENSEMBLE_SEPARATOR, NetworkConfig
 from f1tenth_mj.rl.ensemble import make_population_critic
 from f1tenth_mj.rl.factories import make_actor
 
@@ -327,8 +327,10 @@ class MedianPolicy:
         return np.median([policy.act(vector) for policy in self.policies], axis=0).astype(np.float32)
 
 
-TEACHER_SEPARATOR = "+"
-"""Joins the actors of an ensemble teacher (collector.teacher `RUN_DIR:STEP+RUN_DIR:STEP+...`)."""
+def teacher_checkpoints(source: str, task: str, seed: int) -> list[Path]:
+    """The checkpoint of each actor collector.teacher names for a member of this task and seed: one RUN_DIR:STEP,
+    or several joined by `+` (member_checkpoint each)."""
+    return [member_checkpoint(part, task, seed, "collector.teacher") for part in source.split(ENSEMBLE_SEPARATOR)]
 
 
 def load_teacher(source: str, task: str, seed: int, env, obs_dim: int, action_dim: int) -> Policy | MedianPolicy:
@@ -336,8 +338,7 @@ def load_teacher(source: str, task: str, seed: int, env, obs_dim: int, action_di
     the median of several joined by `+` (an ensemble teacher, say every seed of a variant), bound to the member's
     task `env` if it reads the privileged observation; refused unless each reads and acts as this run's actor."""
     teachers = []
-    for part in source.split(TEACHER_SEPARATOR):
-        path = member_checkpoint(part, task, seed, "collector.teacher")
+    for path in teacher_checkpoints(source, task, seed):
         teacher = load_policy(path)
         shape = (teacher.meta["obs_dim"], teacher.meta["action_dim"])
         if shape != (obs_dim, action_dim):

@@ -25,6 +25,10 @@ NOISE_KINDS = ("gaussian", "ou", "held")
 LOGGERS = ("csv", "tensorboard")
 
 
+ENSEMBLE_SEPARATOR = "+"
+"""Joins the runs of an ensemble: an agent's name (evaluation) or a teacher (collector.teacher)."""
+
+
 def is_run_step(text: str) -> bool:
     """Whether text names a checkpoint as RUN_DIR:STEP (network.init_from, collector.teacher)."""
     folder, colon, step = text.rpartition(":")
@@ -269,7 +273,7 @@ class TrainConfig:
         searching = self.collector.warmup_policy == "search" and self.collector.warmup_steps > 0
         if self.collector.label_every < 0:
             raise ValueError(f"collector.label_every must be >= 0 (0: no labels), got {self.collector.label_every}")
-        if network_teacher and not all(is_run_step(part) for part in teacher.split("+")):
+        if network_teacher and not all(is_run_step(part) for part in teacher.split(ENSEMBLE_SEPARATOR)):
             raise ValueError(f"collector.teacher must be one of {', '.join(ORACLE_TEACHERS)}, RUN_DIR:STEP or "
                              f"RUN_DIR:STEP+RUN_DIR:STEP+..., got {teacher!r}")
         if network_teacher and not self.collector.label_every:
