@@ -170,7 +170,8 @@ def write_outputs(args, episodes: list[benchmark.Episode], summaries: list[dict]
                                 title=title)
     if len(summaries) > 1:
         tables.write_comparison(summaries, args.out, args.obstacles, str(args.track))
-        plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem), args.out / "comparison.png")
+        plots.save(plots.plot_comparison(summaries, title=Path(str(args.track)).stem, names=run_names(args.specs)),
+                   args.out / "comparison.png")
 
 
 def run_names(specs: list[AgentSpec]) -> list[str]:

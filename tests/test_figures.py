@@ -46,6 +46,19 @@ def test_comparison_keeps_an_agent_that_completed_no_lap_at_zero():
     plots.plt.close(ax.figure)
 
 
+def test_comparison_tells_apart_agents_of_one_reward_signal_by_name():
+    summaries = [_summary("cth_mincurve", 0.9, 8.2), _summary("cth_mincurve", 0.92, 8.3),
+                 _summary("pure_pursuit", 0.1, 7.6)]
+    labels = [name for name, *_ in plots.comparison_points(summaries, ["seed_0:100000", "seed_1:100000", "pp"])]
+    assert labels == ["CTH (min. curve line) (seed_0:100000)", "CTH (min. curve line) (seed_1:100000)",
+                      "Reference Path Follower"]
+    ax = plots.plot_comparison(summaries, names=["seed_0:100000", "seed_1:100000", "pp"])
+    assert {text.get_text() for text in ax.texts} == set(labels)
+    plots.plt.close(ax.figure)
+    with pytest.raises(ValueError, match="2 names for 3 agents"):
+        plots.comparison_points(summaries, ["a", "b"])
+
+
 def test_raceline_figure_legend_title_and_colour_bar(track):
     line = track.centerline
     raceline = Raceline(line, np.linspace(3.0, 6.0, len(line)), np.zeros(len(line)))

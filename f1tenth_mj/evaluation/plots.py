@@ -65,18 +65,25 @@ def shared_speed_range(trajectories) -> tuple[float, float]:
     return 0.0, max(top, 1e-3)
 
 
-def comparison_points(summaries: list[dict]) -> list[tuple[str, float | None, float | None, float]]:
-    """Each agent's name, mean and spread of lap time (None without a completed lap) and completion (%)."""
-    return [(row_name(s["task"]), s["mean_laptime_s"], s["std_laptime_s"], 100.0 * s["completion_rate"])
-            for s in summaries]
+def comparison_points(summaries: list[dict], names: list[str] | None = None,
+                      ) -> list[tuple[str, float | None, float | None, float]]:
+    """Each agent's label, mean and spread of lap time (None without a completed lap) and completion (%). The
+    label is its reward signal's name, followed by its own name (`names`, in order; default its summary's agent)
+    where several agents share a reward signal, so that seeds of one task are told apart."""
+    labels = [row_name(s["task"]) for s in summaries]
+    names = names if names is not None else [s.get("agent", "") for s in summaries]
+    if len(names) != len(summaries):
+        raise ValueError(f"{len(names)} names for {len(summaries)} agents")
+    return [(f"{label} ({name})" if labels.count(label) > 1 else label, s["mean_laptime_s"], s["std_laptime_s"],
+             100.0 * s["completion_rate"]) for label, name, s in zip(labels, names, summaries)]
 
 
-def plot_comparison(summaries: list[dict], ax=None, title: str = ""):
+def plot_comparison(summaries: list[dict], ax=None, title: str = "", names: list[str] | None = None):
     """Each agent as a point: completion rate (%) against mean lap time (s) over completed laps; an agent that
-    completed no lap is drawn hollow at the right edge, at 0 %."""
+    completed no lap is drawn hollow at the right edge, at 0 %. Labels as `comparison_points` makes them."""
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 4.5))
-    points = comparison_points(summaries)
+    points = comparison_points(summaries, names)
     times = [time for _, time, _, _ in points if time is not None]
     # No lap time to place it at: beyond the slowest lap, labelled so.
     edge = 1.1 * max(times) if times else 1.0
