@@ -106,6 +106,22 @@ def test_population_update_is_the_single_agent_update(net):
     torch.testing.assert_close(together, alone, rtol=1e-4, atol=1e-5)
 
 
+def test_ctrl_c_in_a_critic_update_stays_a_keyboard_interrupt_and_leaves_the_critics_as_they_were(monkeypatch):
+    population, _ = make_population_loss(OptimConfig(policy_noise=0.0), NET, [4, 7], OBS, ACT)
+    batch = _batch(2)
+    loss_before = population.value_loss(batch)[0]
+    critic = population.qvalue_network.module
+
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(type(critic), "forward", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        population.value_loss(batch)
+    monkeypatch.undo()
+    torch.testing.assert_close(population.value_loss(batch)[0], loss_before)
+
+
 def test_critic_layer_norm_normalises_the_critics_hidden_layers_and_leaves_the_actor():
     plain, _ = make_population_loss(OptimConfig(), NET, [3], OBS, ACT)
     normed, _ = make_population_loss(OptimConfig(), dataclasses.replace(NET, critic_layer_norm=True), [3], OBS, ACT)

@@ -130,8 +130,13 @@ class PopulationTD3Loss(TD3Loss):
         """The first tensordict.shape[0] Q copies of params on their copies of the input."""
         copies, members = tensordict.shape[:2]
         folded = params[:copies].apply(lambda p: p.flatten(0, 1), batch_size=[])
-        with folded.to_module(self.qvalue_network, preserve_module_state=False):
+        # Swapped back by hand, not by the tensordict as a context manager: its exit on a KeyboardInterrupt (not an
+        # Exception) returns a tensordict, whose truth value raises, so Ctrl-C in training became a traceback.
+        kept = folded.to_module(self.qvalue_network, preserve_module_state=False)
+        try:
             out = self.qvalue_network(tensordict.flatten(0, 1))
+        finally:
+            kept.to_module(self.qvalue_network, preserve_module_state=False, return_swap=False)
         return out.unflatten(0, (copies, members))
 
     def actor_loss(self, tensordict):
