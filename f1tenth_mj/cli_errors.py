@@ -119,8 +119,23 @@ def run(main: Callable[[list[str] | None], object], argv: list[str] | None = Non
     prog = Path(main.__code__.co_filename).name
     try:
         main(argv)
-    except KeyboardInterrupt as interrupt:
-        print(f"{prog}: interrupted{': ' + one_line(interrupt) if str(interrupt) else ''}", file=sys.stderr)
-        sys.exit(INTERRUPTED)
-    except (ValueError, OSError) as error:
-        sys.exit(f"{prog}: {one_line(error)}")
+    except BaseException as error:
+        interrupt = _interrupt_behind(error)
+        if interrupt is not None:
+            print(f"{prog}: interrupted{': ' + one_line(interrupt) if str(interrupt) else ''}", file=sys.stderr)
+            sys.exit(INTERRUPTED)
+        if isinstance(error, (ValueError, OSError)):
+            sys.exit(f"{prog}: {one_line(error)}")
+        raise
+
+
+def _interrupt_behind(error: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt that `error` is or was raised while handling, if any: a library's clean-up that fails
+    on Ctrl-C (tensordict's `to_module` context, inside TorchRL's TD3 loss, raises a RuntimeError) is still Ctrl-C."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return error
+        seen.add(id(error))
+        error = error.__context__
+    return None

@@ -116,6 +116,16 @@ def test_interrupt_and_multi_line_messages_end_in_one_line(capsys):
         cli_errors.run(interrupted)
     assert exit_.value.code == cli_errors.INTERRUPTED
     assert capsys.readouterr().err == "test_script_errors.py: interrupted: 3 episodes kept\n"
+    def clean_up_fails(argv):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("Converting a tensordict to boolean value is not permitted")
+
+    with pytest.raises(SystemExit) as exit_:
+        cli_errors.run(clean_up_fails)  # a library's clean-up failing on Ctrl-C is still Ctrl-C
+    assert exit_.value.code == cli_errors.INTERRUPTED
+    assert capsys.readouterr().err == "test_script_errors.py: interrupted\n"
     with pytest.raises(SystemExit) as exit_:
         cli_errors.run(yaml_error)
     assert exit_.value.code == "test_script_errors.py: map.yaml: not valid YAML (while parsing in line 2 ^)"
