@@ -116,6 +116,7 @@ def test_interrupt_and_multi_line_messages_end_in_one_line(capsys):
         cli_errors.run(interrupted)
     assert exit_.value.code == cli_errors.INTERRUPTED
     assert capsys.readouterr().err == "test_script_errors.py: interrupted: 3 episodes kept\n"
+
     def clean_up_fails(argv):
         try:
             raise KeyboardInterrupt
