@@ -42,7 +42,7 @@ def test_comparison_keeps_an_agent_that_completed_no_lap_at_zero():
     ax = plots.plot_comparison(summaries)
     drawn = [line.get_xydata() for line in ax.get_lines() if len(line.get_xydata()) == 1]
     assert any(xy[0, 1] == 0.0 and xy[0, 0] > 11.1 for xy in drawn)  # beyond the slowest lap, at 0 %
-    assert any("Reference Path Follower (no lap)" == text.get_text() for text in ax.texts)
+    assert _legend(ax) == ["Follow The Gap", "Reference Path Follower (no lap)"]
     plots.plt.close(ax.figure)
 
 
@@ -53,7 +53,13 @@ def test_comparison_tells_apart_agents_of_one_reward_signal_by_name():
     assert labels == ["CTH (min. curve line) (seed_0:100000)", "CTH (min. curve line) (seed_1:100000)",
                       "Reference Path Follower"]
     ax = plots.plot_comparison(summaries, names=["seed_0:100000", "seed_1:100000", "pp"])
-    assert {text.get_text() for text in ax.texts} == set(labels)
+    assert _legend(ax) == labels
+    # Seeds a tenth of a second apart stay told apart: each point has its own marker or colour, and the legend
+    # lies off the axes, over no point.
+    points = [container.lines[0] for container in ax.containers]
+    assert len({(point.get_marker(), point.get_color()) for point in points}) == len(labels)
+    ax.figure.draw_without_rendering()
+    assert _box(ax.get_legend()).y1 < _box(ax).y0
     plots.plt.close(ax.figure)
     with pytest.raises(ValueError, match="2 names for 3 agents"):
         plots.comparison_points(summaries, ["a", "b"])

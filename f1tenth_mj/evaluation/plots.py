@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import matplotlib
@@ -80,25 +81,27 @@ def comparison_points(summaries: list[dict], names: list[str] | None = None,
 
 def plot_comparison(summaries: list[dict], ax=None, title: str = "", names: list[str] | None = None):
     """Each agent as a point: completion rate (%) against mean lap time (s) over completed laps; an agent that
-    completed no lap is drawn hollow at the right edge, at 0 %. Labels as `comparison_points` makes them."""
+    completed no lap is drawn hollow at the right edge, at 0 %. The legend under the plot names each point, labelled
+    as `comparison_points` makes them."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(6, 4.5))
+        _, ax = plt.subplots(figsize=(7, 5.5))
     points = comparison_points(summaries, names)
     times = [time for _, time, _, _ in points if time is not None]
     # No lap time to place it at: beyond the slowest lap, labelled so.
     edge = 1.1 * max(times) if times else 1.0
-    for name, time, spread, completion in points:
+    # Seeds of one recipe land within a few tenths of each other: labels beside the points would overlap, so
+    # each point gets its own colour and marker and the legend names it.
+    styles = itertools.cycle(itertools.product("os^Dv<>p", plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    for (name, time, spread, completion), (marker, colour) in zip(points, styles):
         if time is None:
-            ax.plot(edge, completion, "o", mfc="none", color="tab:gray")
-            ax.annotate(f"{name} (no lap)", (edge, completion), fontsize=8, xytext=(-4, 4),
-                        textcoords="offset points", ha="right")
-            continue
-        ax.errorbar(time, completion, xerr=spread, fmt="o", capsize=3)
-        ax.annotate(name, (time, completion), fontsize=8, xytext=(4, 4), textcoords="offset points")
+            ax.errorbar(edge, completion, fmt=marker, mfc="none", color=colour, label=f"{name} (no lap)")
+        else:
+            ax.errorbar(time, completion, xerr=spread, fmt=marker, color=colour, capsize=3, label=name)
     ax.set_xlabel("mean lap time (s)")
     ax.set_ylabel("laps completed (%)")
     ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
+    legend_below(ax, columns=2)
     if title:
         ax.set_title(title)
     return ax
