@@ -18,7 +18,7 @@ from f1tenth_mj.envs import PRIVILEGED_DIM, PRIVILEGED_SQUARES, PRIVILEGED_WINDO
 from f1tenth_mj.planners.modification import policy_vector
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import CollectorConfig, EnvConfig, LoggingConfig, NetworkConfig, OptimConfig, TrainConfig
-from f1tenth_mj.rl.ensemble import member_actor_state
+from f1tenth_mj.rl.ensemble import PrivilegedHead, member_actor_state, stack_loss_states
 from f1tenth_mj.rl.factories import make_actor, make_population_env, make_population_loss
 from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
 from f1tenth_mj.rl.train import train_population
@@ -172,6 +172,46 @@ def test_a_privileged_actor_reads_the_privileged_entries_and_races_bound_to_its_
     for simulator in ("kinematic", "mujoco"):
         episode = Evaluator(Setup(agent=str(run), track="oval_small", simulator=simulator, obstacles=True, seed=0)).episode(0)
         assert episode.outcome in ("completed", "crashed", "timeout") and episode.time > 0
+
+
+def test_a_privileged_head_learns_the_squares_from_the_actors_features_and_resumes_exactly(tmp_path):
+    head_net = NetworkConfig(hidden_sizes=(32, 32), privileged_head=1.0)
+    run, cut = tmp_path / "run", tmp_path / "cut"
+    train_population([_config(300, head_net)], [run])
+    replay = torch.load(checkpoint.replay_path(run, 300), weights_only=True)["transitions"]
+    stored = replay["observation"]
+    assert stored.shape[-1] == 24 + PRIVILEGED_DIM  # stored for the head, though no network of the run acts on it
+    whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(run, 300))
+    assert whole["meta"]["privileged_head"] and not whole["meta"]["privileged_critic"]
+    # The head trained: on the stored states its error is below that of the head the run drew.
+    loss, _ = make_population_loss(OptimConfig(), head_net, [0], 24, ACT)
+    loss.load_state_dict(stack_loss_states([whole["loss"]]))
+    trained, drawn = PrivilegedHead([0], head_net), PrivilegedHead([0], head_net)
+    trained.load_state_dict(stack_loss_states([whole["privileged_head"]]))
+    with torch.no_grad():
+        errors = [h.loss(loss.actor_network, stored.unsqueeze(0)).item() for h in (trained, drawn)]
+    assert errors[0] < 0.5 * errors[1]
+    train_population([_config(150, head_net)], [cut])
+    train_population([_config(300, head_net)], [cut], resume=True)
+    resumed = checkpoint.load_checkpoint(checkpoint.checkpoint_path(cut, 300))
+    for part in ("loss", "privileged_head"):
+        for key, value in whole[part].items():
+            torch.testing.assert_close(resumed[part][key], value, rtol=0, atol=0)
+    # A run started from it starts from its head too (50 steps: all warm-up, nothing trained yet).
+    train_population([_config(50, dataclasses.replace(head_net, init_from=f"{run}:300"))], [tmp_path / "start"])
+    started = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "start", 50))
+    for key, value in whole["privileged_head"].items():
+        torch.testing.assert_close(started["privileged_head"][key], value, rtol=0, atol=0)
+    # Actor and critics read the policy vector alone: the run races by either, as a run without a head does.
+    observation = make_population_env([_config(300).env], first_episodes=[0]).envs[0].reset().observation
+    for load in (checkpoint.load_policy, checkpoint.load_critic_policy):
+        assert load(checkpoint.checkpoint_path(run, 300))(observation).shape == (1,)
+    with pytest.raises(ValueError, match="privileged_head 1.0 teaches actors .* use one or the other"):
+        TrainConfig(network=dataclasses.replace(head_net, privileged_actor=True))
+    with pytest.raises(ValueError, match="network.privileged_head must be >= 0, got -1.0"):
+        TrainConfig(network=dataclasses.replace(head_net, privileged_head=-1.0))
+    with pytest.raises(ValueError, match="network.privileged_head's inputs have no mirror image"):
+        TrainConfig(network=head_net, optim=OptimConfig(mirror_share=0.5))
 
 
 def _pupil(steps: int, teacher: str, network: NetworkConfig = NET) -> TrainConfig:

@@ -39,8 +39,8 @@ _STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 # The run identity a checkpoint must match to be resumed or evaluated as this run.
 META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic",
-             "privileged_actor")
-META_DEFAULTS = {"privileged_critic": False, "privileged_actor": False}
+             "privileged_actor", "privileged_head")
+META_DEFAULTS = {"privileged_critic": False, "privileged_actor": False, "privileged_head": False}
 """What a checkpoint written before a META_KEY existed had for it."""
 
 

@@ -151,13 +151,25 @@ class NetworkConfig:
     """The actors read the privileged observation too, and so do the critics: an agent told where the next squares
     are, the teacher of a distillation (collector.teacher) and the measure of what the beams hide. It races only in
     this project's simulators, which can tell it (`checkpoint.Policy.bind`)."""
+    privileged_head: float = 0.0
+    """Weight of an auxiliary task for actors that read the policy vector alone: a linear head on each actor's last
+    hidden layer predicts the privileged observation (mean squared error over its entries, added to the actor's
+    loss on every actor update), so the features the actor steers by learn where the squares are (auxiliary
+    tasks, Jaderberg et al. 2017). Training only: the critics and the saved actor read the policy vector alone;
+    0: no head."""
     init_from: str = ""
-    """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) a new run starts from instead of
-    freshly drawn ones (a population folder: each member its own task and seed's run there); "" for none."""
+    """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) and privileged head a new run starts
+    from instead of freshly drawn ones (a population folder: each member its own task and seed's run there); ""
+    for none."""
 
     @property
     def privileged(self) -> bool:
         """Whether each stored observation carries the privileged entries after the policy vector."""
+        return self.critics_privileged or self.privileged_head > 0
+
+    @property
+    def critics_privileged(self) -> bool:
+        """Whether the critics read the privileged entries (with a privileged critic or actor)."""
         return self.privileged_critic or self.privileged_actor
 
 
@@ -304,8 +316,14 @@ class TrainConfig:
         if self.collector.label_every and not self.optim.bc_weight:
             raise ValueError(f"collector.label_every {self.collector.label_every} labels demonstrations for the "
                              "behaviour-cloning term: it needs optim.bc_weight > 0")
+        if self.network.privileged_head < 0:
+            raise ValueError(f"network.privileged_head must be >= 0, got {self.network.privileged_head}")
+        if self.network.privileged_head and self.network.privileged_actor:
+            raise ValueError(f"network.privileged_head {self.network.privileged_head} teaches actors that read the "
+                             "policy vector alone what network.privileged_actor's actors are told: use one or the other")
         if self.network.privileged and self.optim.mirror_share:
-            which = "privileged_actor" if self.network.privileged_actor else "privileged_critic"
+            which = next(name for name in ("privileged_actor", "privileged_critic", "privileged_head")
+                         if getattr(self.network, name))
             raise ValueError(f"optim.mirror_share {self.optim.mirror_share} mirrors the policy vector only; "
                              f"network.{which}'s inputs have no mirror image: use one or the other")
         if self.optim.exploration_kind not in NOISE_KINDS:

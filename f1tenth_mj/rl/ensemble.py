@@ -72,14 +72,17 @@ class _Leading(nn.Module):
 
 
 class _ConcatInputs(nn.Module):
-    """Concatenates its inputs on the feature axis before the network (the critic reads action and observation)."""
+    """Concatenates its inputs on the feature axis before the network (the critic reads action and observation),
+    keeping the first `entries` features when given (a critic that does not read the privileged entries stored
+    for a privileged head: the same parameters, by name, as a critic of a run that stores none)."""
 
-    def __init__(self, net: nn.Module):
+    def __init__(self, net: nn.Module, entries: int | None = None):
         super().__init__()
         self.net = net
+        self.entries = entries
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat(inputs, dim=-1))
+        return self.net(torch.cat(inputs, dim=-1)[..., : self.entries])
 
 
 def actor_width(obs_dim: int, cfg: NetworkConfig) -> int:
@@ -103,14 +106,42 @@ def make_population_actor(members: int, obs_dim: int, action_dim: int, cfg: Netw
 def critic_width(obs_dim: int, action_dim: int, cfg: NetworkConfig) -> int:
     """Entries a critic reads: the action and the policy vector, and with a privileged critic or actor the
     privileged observation after it."""
-    return action_dim + obs_dim + (PRIVILEGED_DIM if cfg.privileged else 0)
+    return action_dim + obs_dim + (PRIVILEGED_DIM if cfg.critics_privileged else 0)
 
 
 def make_population_critic(members: int, obs_dim: int, action_dim: int, cfg: NetworkConfig) -> TensorDictModule:
     """The Q networks of a population: EnsembleMLP on (action, observation) into "state_action_value"."""
-    net = _ConcatInputs(EnsembleMLP(members, critic_width(obs_dim, action_dim, cfg), 1, cfg,
-                                    layer_norm=cfg.critic_layer_norm))
+    width = critic_width(obs_dim, action_dim, cfg)
+    net = _ConcatInputs(EnsembleMLP(members, width, 1, cfg, layer_norm=cfg.critic_layer_norm),
+                        entries=width if cfg.privileged and not cfg.critics_privileged else None)
     return TensorDictModule(net, in_keys=["action", "observation"], out_keys=["state_action_value"])
+
+
+class PrivilegedHead(nn.Module):
+    """Each member's linear map from its actor's last hidden layer to the privileged observation
+    (network.privileged_head): an auxiliary task of the actors, drawn member by member as nn.Linear draws it
+    after torch.manual_seed(seed), so a member starts as the same seed trained alone."""
+
+    def __init__(self, seeds: Sequence[int], cfg: NetworkConfig):
+        super().__init__()
+        self.linear = EnsembleLinear(len(seeds), cfg.hidden_sizes[-1], PRIVILEGED_DIM)
+        with torch.no_grad():
+            for member, seed in enumerate(seeds):
+                torch.manual_seed(seed)
+                single = nn.Linear(cfg.hidden_sizes[-1], PRIVILEGED_DIM)
+                self.linear.weight[member] = single.weight.T
+                self.linear.bias[member, 0] = single.bias
+
+    def loss(self, actor: TensorDictSequential, observation: torch.Tensor) -> torch.Tensor:
+        """Each member's mean squared error (members,) in predicting the privileged entries that end `observation`
+        (members, batch, entries) from the hidden layer `actor` (make_population_actor's, its parameters in place)
+        computes on the policy vector before them."""
+        leading, mlp = actor.module[0].module
+        features = leading(observation)
+        for layer in list(mlp)[:-1]:  # every layer but the output's
+            features = layer(features)
+        error = self.linear(features) - observation[..., -PRIVILEGED_DIM:]
+        return error.pow(2).mean(-1).mean(-1)
 
 
 class PopulationTD3Loss(TD3Loss):

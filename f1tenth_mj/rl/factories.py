@@ -173,9 +173,12 @@ def make_population_loss(
     return loss, updater
 
 
-def make_optimizers(cfg: OptimConfig, loss: TD3Loss) -> tuple[torch.optim.Adam, torch.optim.Adam]:
-    """Adam for the actor and for the critics, with the TD3 paper's learning rates."""
+def make_optimizers(cfg: OptimConfig, loss: TD3Loss, head: nn.Module | None = None) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+    """Adam for the actor (and its privileged head, when it has one) and for the critics, with the TD3 paper's
+    learning rates."""
     actor_params = list(loss.actor_network_params.flatten_keys().values())
+    if head is not None:
+        actor_params += list(head.parameters())
     critic_params = list(loss.qvalue_network_params.flatten_keys().values())
     # The fused kernel is the same Adam with fewer small tensor ops, which dominate at this network size.
     return (

@@ -19,7 +19,9 @@ teacher's labels of the states each member's own actor drives into (DAgger): the
 (`collector.teacher`), such as one that reads the privileged observation. With `network.privileged_critic`,
 each observation is the policy vector followed by the task's privileged observation (the next squares and the
 room beside them), which the critics read whole and the actors cut off: an asymmetric actor-critic, whose
-actors race as any other run's; with `network.privileged_actor` the actors read it too. Each member keeps its
+actors race as any other run's; with `network.privileged_actor` the actors read it too, and with
+`network.privileged_head` the critics do not, but each actor update also trains a head on the actor's last
+hidden layer to predict it (an auxiliary task; the head is saved beside the actor, not in it). Each member keeps its
 own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume like a single run's.
 A checkpoint holds, for its member, everything needed to continue exactly, its running episode included
 (replayed from its seeded start on resume).
@@ -44,6 +46,7 @@ from f1tenth_mj.planners.search import make_oracle
 from f1tenth_mj.rl import checkpoint
 from f1tenth_mj.rl.config import ORACLE_TEACHERS, TrainConfig
 from f1tenth_mj.rl.ensemble import (
+    PrivilegedHead,
     member_actor_state,
     member_loss_state,
     member_optimizer_state,
@@ -84,6 +87,7 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
         "critic_layer_norm": config.network.critic_layer_norm,
         "privileged_critic": config.network.privileged_critic,
         "privileged_actor": config.network.privileged_actor,
+        "privileged_head": config.network.privileged_head > 0,
     }
 
 
@@ -114,13 +118,15 @@ def _refuse_non_finite(losses: torch.Tensor, which: str) -> None:
 
 
 def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_updater, update_actor: bool,
-               demonstrations: TensorDictBase | None = None, bc_weight: float = 0.0):
+               demonstrations: TensorDictBase | None = None, bc_weight: float = 0.0,
+               head: PrivilegedHead | None = None, head_weight: float = 0.0):
     """One TD3 step of every member: critics always; actors and targets on delayed steps.
 
     The loss is TD3Loss's per-sample loss (times the batch's "priority_weight", where it has them) averaged over
     each member's batch and summed over members, so each member's gradient is exactly its own mean loss's.
     With bc_weight, the actor's is TD3+BC's on `demonstrations` (members, batch): -Q / mean|Q| plus bc_weight
-    times the squared distance of its actions to theirs.
+    times the squared distance of its actions to theirs. With a privileged `head` (in actor_optim), the actor's
+    loss adds head_weight times the head's error in predicting the batch's privileged entries.
     Returns the members' critic and actor losses (members,) and each sample's |TD error| (members, batch), the
     larger of the twin critics'.
     """
@@ -137,11 +143,14 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     if bc_weight:
         # -Q over the batch's mean |Q|: the reward signal's scale cancels, so bc_weight weighs the same against it.
         actor_loss = actor_loss / actor_loss.abs().mean(-1, keepdim=True).detach()
+    actor_loss = actor_loss.mean(-1)
+    if bc_weight or head is not None:
         with loss.actor_network_params.to_module(loss.actor_network):
-            cloned = loss.actor_network(demonstrations.select("observation"))["action"]
-        actor_loss = actor_loss.mean(-1) + bc_weight * (cloned - demonstrations["action"]).pow(2).sum(-1).mean(-1)
-    else:
-        actor_loss = actor_loss.mean(-1)
+            if bc_weight:
+                cloned = loss.actor_network(demonstrations.select("observation"))["action"]
+                actor_loss = actor_loss + bc_weight * (cloned - demonstrations["action"]).pow(2).sum(-1).mean(-1)
+            if head is not None:
+                actor_loss = actor_loss + head_weight * head.loss(loss.actor_network, batch["observation"])
     _refuse_non_finite(actor_loss, "actor")
     actor_optim.zero_grad()
     actor_loss.sum().backward()
@@ -228,7 +237,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
-    actor_optim, critic_optim = make_optimizers(shared.optim, loss)
+    head = PrivilegedHead(seeds, shared.network) if shared.network.privileged_head else None
+    actor_optim, critic_optim = make_optimizers(shared.optim, loss, head)
     capacity = min(shared.replay_buffer.buffer_size, shared.collector.steps)
     buffer = PopulationReplay(members, capacity, seed=seeds[0], priority_alpha=shared.optim.priority_alpha)
     demonstrations = Demonstrations(members)
@@ -240,13 +250,16 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     metas = [run_meta(c, obs_dim, action_dim) for c in configs]
     if states is None and shared.network.init_from:
         # Another run's networks, of this shape, on any task, track or simulator: a fine-tuning's start.
-        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic", "privileged_actor")
+        shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic", "privileged_actor",
+                 "privileged_head")
         starts = [
             checkpoint.load_checkpoint(checkpoint.member_checkpoint(shared.network.init_from, c.env.task, c.env.seed),
                                        {key: metas[k][key] for key in shape})
             for k, c in enumerate(configs)
         ]  # fmt: skip
         loss.load_state_dict(stack_loss_states([s["loss"] for s in starts]))
+        if head is not None:
+            head.load_state_dict(stack_loss_states([s["privileged_head"] for s in starts]))
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
     if states is None:
         td = env.reset()
@@ -263,6 +276,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
             env.restore(k, state["episode"])
         demonstrations.load_members(saved)
         loss.load_state_dict(stack_loss_states([s["loss"] for s in states]))
+        if head is not None:
+            head.load_state_dict(stack_loss_states([s["privileged_head"] for s in states]))
         actor_optim.load_state_dict(stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
         critic_optim.load_state_dict(stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
         buffer.set_generator_state(states[0]["replay_rng"])
@@ -295,6 +310,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 "population": {"runs": [str(d) for d in run_dirs], "member": k},
                 "loss": member_loss_state(loss_state, k),
                 "actor": member_actor_state(loss, k, single_actor),
+                **({"privileged_head": member_loss_state(head.state_dict(), k)} if head is not None else {}),
                 "actor_optim": member_optimizer_state(actor_optim_state, k, axis=0),
                 "critic_optim": member_optimizer_state(critic_optim_state, k, axis=1),
                 "torch_rng": torch.get_rng_state(),
@@ -370,6 +386,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                     critic_loss, actor_loss, td_error = td3_update(
                         batch, loss, critic_optim, actor_optim, target_updater, update_actor,
                         demonstrations=cloned, bc_weight=shared.optim.bc_weight,
+                        head=head, head_weight=shared.network.privileged_head,
                     )  # fmt: skip
                 except NonFiniteLoss as error:
                     raise NonFiniteLoss(f"{error} ({', '.join(str(d) for d in run_dirs)}) at step {counters['steps']}; "
