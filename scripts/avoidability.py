@@ -4,7 +4,8 @@ an upper bound on any agent's completion with obstacles. One JSON line per beam 
 --agent RUN_DIR[:STEP] judges that run's own task (track, preset, beams) instead, and races the checkpoint (default
 its last) over --laps laps of it, counting how they end: a lap, a crash into a square the racing line runs
 through (one to swerve round), into a square beside the line, into a wall; and how many of the square crashes
-came passing the square on its side with less room (square_narrower_side); of the wall crashes, how many came
+came passing the square on its side with less room (square_narrower_side) and how many with the square out of
+the range finder's view (square_out_of_view: beside or behind the car); of the wall crashes, how many came
 while passing a square (wall_passing_square), and how many of those on its narrower side (wall_narrower_side).
 --teacher ORACLE (search, search_in_sight, search_fine, search_fine_in_sight) races the laps again with that
 oracle labelling every decision, and reports how closely the agent follows it (`evaluation.agreement`: DAgger's

@@ -56,14 +56,16 @@ def test_a_square_on_the_line_needs_a_shift_of_about_its_half_side_and_the_car_h
         assert clearing_shift(course, beside, 0.6, CAR.width) == 0.0
 
 
-def test_pure_pursuit_alone_crashes_into_squares_on_its_line_and_never_into_a_wall():
+def test_pure_pursuit_alone_crashes_head_on_into_squares_on_its_line_and_never_into_a_wall():
     evaluator = benchmark.Evaluator(benchmark.Setup("pure_pursuit", "oval_small", "kinematic", True, 3))
     endings = crash_causes(evaluator, 20)
-    narrower = endings.pop("square_narrower_side")
+    narrower, out_of_view = endings.pop("square_narrower_side"), endings.pop("square_out_of_view")
     passing, wall_narrower = endings.pop("wall_passing_square"), endings.pop("wall_narrower_side")
     assert sum(endings.values()) == 20 and set(endings) == set(CRASH_CAUSES)
     assert 0 <= narrower <= endings["square_on_line"] + endings["square_off_line"]
     assert passing == wall_narrower == 0
+    # It drives into each square nose first, so every square it hits lay in the range finder's view.
+    assert out_of_view == 0
     # Steering nowhere but along the racing line (cutting it by a few cm in bends), it meets the squares the
     # line runs through, and never a wall.
     assert endings["wall"] == 0 and endings["square_on_line"] >= 4 * max(endings["square_off_line"], 1)

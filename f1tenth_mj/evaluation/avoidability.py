@@ -185,13 +185,16 @@ def crash_causes(evaluator, laps: int) -> dict[str, int]:
     """How the episodes 0..laps-1 of a benchmark evaluation with obstacles (`benchmark.Evaluator`) end
     (CRASH_CAUSES); `square_narrower_side`: of the crashes into squares, those where the car was passing the
     square on its side with less room (the wrong side to choose); `wall_passing_square`: of the crashes into walls,
-    those while passing a square (`square_alongside`), and `wall_narrower_side` of them on its narrower side. A
-    crash is the nearest square's when the car's centre is within the square's half diagonal and the car's half
-    length of it, else the wall's."""
+    those while passing a square (`square_alongside`), and `wall_narrower_side` of them on its narrower side;
+    `square_out_of_view`: of the crashes into squares, those where the square's centre lay outside the range
+    finder's field of view at the crash (beside or behind its origin, the car's pose: a square it could only
+    have remembered). A crash is the nearest square's when the car's centre is within the square's half diagonal
+    and the car's half length of it, else the wall's."""
     task, course = evaluator.env.task, evaluator.course
     size, params = evaluator.config.obstacle_size, evaluator.params
     reach = size / math.sqrt(2) + params.length / 2
-    counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side", "wall_passing_square", "wall_narrower_side"), 0)
+    counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side", "square_out_of_view", "wall_passing_square",
+                            "wall_narrower_side"), 0)
     for index in range(laps):
         episode = evaluator.episode(index)
         cause = episode.outcome
@@ -207,6 +210,9 @@ def crash_causes(evaluator, laps: int) -> dict[str, int]:
             else:
                 on_line = clearing_shift(course, squares[near], size, params.width) > 0
                 cause = "square_on_line" if on_line else "square_off_line"
+                x, y, yaw = evaluator.env.physics.state.pose[:3]
+                bearing = math.atan2(squares[near, 1] - y, squares[near, 0] - x) - yaw
+                counts["square_out_of_view"] += int(abs(math.remainder(bearing, 2 * math.pi)) > evaluator.config.fov / 2)
             if near is not None:
                 mine, other = side_gaps(course, squares[near], size, car)
                 counts["square_narrower_side" if cause != "wall" else "wall_narrower_side"] += int(mine < other)
