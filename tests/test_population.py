@@ -379,6 +379,18 @@ def test_the_oracle_labels_the_actors_own_states_and_a_cut_run_resumes_them_exac
     _assert_resumes_exactly(config, tmp_path / "cut", whole)
 
 
+def test_two_updates_a_step_train_before_the_first_label_is_taken(tmp_path):
+    """The first updates come on the warm-up's last step, the first label on the next: with two updates a step the
+    first actor update finds no label yet and goes without the clone's loss instead of stopping the run."""
+    config = TrainConfig(env=EnvConfig(track="oval_small", simulator="kinematic", num_beams=20, obstacles=True),
+                         collector=CollectorConfig(steps=60, warmup_steps=40, warmup_policy="actor", label_every=10),
+                         optim=OptimConfig(bc_weight=1.0, batch_size=16, updates_per_step=2),
+                         logging=LoggingConfig(checkpoint_every=60))
+    train_population([config], [tmp_path / "run"])
+    whole = checkpoint.load_checkpoint(checkpoint.checkpoint_path(tmp_path / "run", 60))
+    assert whole["counters"]["updates"] == 2 * 21 and whole["counters"]["demonstrations"] == 2
+
+
 def test_the_fine_oracle_in_sight_labels_a_privileged_actor_s_states(tmp_path, monkeypatch):
     """teacher 'search_fine' with oracle_in_sight and a margin: each member's labeller is planners.search's
     search_fine_in_sight on its own task, planning with the grown body, and its labels are its finer corrections."""

@@ -125,7 +125,7 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     The loss is TD3Loss's per-sample loss (times the batch's "priority_weight", where it has them) averaged over
     each member's batch and summed over members, so each member's gradient is exactly its own mean loss's.
     With bc_weight, the actor's is TD3+BC's on `demonstrations` (members, batch): -Q / mean|Q| plus bc_weight
-    times the squared distance of its actions to theirs. With a privileged `head` (in actor_optim), the actor's
+    times the squared distance of its actions to theirs (-Q / mean|Q| alone while there are none, None). With a privileged `head` (in actor_optim), the actor's
     loss adds head_weight times the head's error in predicting the batch's privileged entries.
     Returns the members' critic and actor losses (members,) and each sample's |TD error| (members, batch), the
     larger of the twin critics'.
@@ -144,9 +144,10 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
         # -Q over the batch's mean |Q|: the reward signal's scale cancels, so bc_weight weighs the same against it.
         actor_loss = actor_loss / actor_loss.abs().mean(-1, keepdim=True).detach()
     actor_loss = actor_loss.mean(-1)
-    if bc_weight or head is not None:
+    clone = bool(bc_weight) and demonstrations is not None
+    if clone or head is not None:
         with loss.actor_network_params.to_module(loss.actor_network):
-            if bc_weight:
+            if clone:
                 cloned = loss.actor_network(demonstrations.select("observation"))["action"]
                 actor_loss = actor_loss + bc_weight * (cloned - demonstrations["action"]).pow(2).sum(-1).mean(-1)
             if head is not None:
@@ -380,7 +381,9 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 if shared.optim.mirror_share:
                     batch = mirror_transitions(batch, shared.optim.mirror_share, *mirror, buffer.generator)
                 cloned = None
-                if shared.optim.bc_weight and update_actor:
+                # Updates begin on the step the first label is taken, after it: with several updates a step the
+                # first actor update can come before any label, and goes without the clone's loss.
+                if shared.optim.bc_weight and update_actor and len(demonstrations):
                     cloned = demonstrations.sample(shared.optim.batch_size, buffer.generator)
                 try:
                     critic_loss, actor_loss, td_error = td3_update(
