@@ -191,7 +191,8 @@ def crash_causes(evaluator, laps: int) -> dict[str, int]:
     have remembered). A crash is the nearest square's when the car's centre is within the square's half diagonal
     and the car's half length of it, else the wall's."""
     task, course = evaluator.env.task, evaluator.course
-    size, params = evaluator.config.obstacle_size, evaluator.params
+    config, params = evaluator.config, evaluator.params
+    size = config.obstacle_size
     reach = size / math.sqrt(2) + params.length / 2
     counts = dict.fromkeys((*CRASH_CAUSES, "square_narrower_side", "square_out_of_view", "wall_passing_square",
                             "wall_narrower_side"), 0)
@@ -212,7 +213,7 @@ def crash_causes(evaluator, laps: int) -> dict[str, int]:
                 cause = "square_on_line" if on_line else "square_off_line"
                 x, y, yaw = evaluator.env.physics.state.pose[:3]
                 bearing = math.atan2(squares[near, 1] - y, squares[near, 0] - x) - yaw
-                counts["square_out_of_view"] += int(abs(math.remainder(bearing, 2 * math.pi)) > evaluator.config.fov / 2)
+                counts["square_out_of_view"] += int(abs(math.remainder(bearing, 2 * math.pi)) > config.fov / 2)
             if near is not None:
                 mine, other = side_gaps(course, squares[near], size, car)
                 counts["square_narrower_side" if cause != "wall" else "wall_narrower_side"] += int(mine < other)

@@ -125,8 +125,9 @@ def td3_update(batch: TensorDictBase, loss, critic_optim, actor_optim, target_up
     The loss is TD3Loss's per-sample loss (times the batch's "priority_weight", where it has them) averaged over
     each member's batch and summed over members, so each member's gradient is exactly its own mean loss's.
     With bc_weight, the actor's is TD3+BC's on `demonstrations` (members, batch): -Q / mean|Q| plus bc_weight
-    times the squared distance of its actions to theirs (-Q / mean|Q| alone while there are none, None). With a privileged `head` (in actor_optim), the actor's
-    loss adds head_weight times the head's error in predicting the batch's privileged entries.
+    times the squared distance of its actions to theirs (-Q / mean|Q| alone while there are none, None). With a
+    privileged `head` (in actor_optim), the actor's loss adds head_weight times the head's error in predicting the
+    batch's privileged entries.
     Returns the members' critic and actor losses (members,) and each sample's |TD error| (members, batch), the
     larger of the twin critics'.
     """
