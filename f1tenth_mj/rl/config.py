@@ -320,7 +320,8 @@ class TrainConfig:
             raise ValueError(f"network.privileged_head must be >= 0, got {self.network.privileged_head}")
         if self.network.privileged_head and self.network.privileged_actor:
             raise ValueError(f"network.privileged_head {self.network.privileged_head} teaches actors that read the "
-                             "policy vector alone what network.privileged_actor's actors are told: use one or the other")
+                             "policy vector alone what network.privileged_actor's actors are told: use one or the "
+                             "other")
         if self.network.privileged and self.optim.mirror_share:
             which = next(name for name in ("privileged_actor", "privileged_critic", "privileged_head")
                          if getattr(self.network, name))

@@ -173,7 +173,8 @@ def make_population_loss(
     return loss, updater
 
 
-def make_optimizers(cfg: OptimConfig, loss: TD3Loss, head: nn.Module | None = None) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+def make_optimizers(cfg: OptimConfig, loss: TD3Loss,
+                    head: nn.Module | None = None) -> tuple[torch.optim.Adam, torch.optim.Adam]:
     """Adam for the actor (and its privileged head, when it has one) and for the critics, with the TD3 paper's
     learning rates."""
     actor_params = list(loss.actor_network_params.flatten_keys().values())
