@@ -171,9 +171,10 @@ class PopulationReplay:
 
 
 class Demonstrations:
-    """Each member's (observation, action) pairs of the search oracle, the targets of the behaviour-cloning term:
-    the oracle's own warm-up steps and its labels of states the member's actor drove into (DAgger, Ross et al.
-    2011). Members are labelled in lock-step, so each holds the same count; none is ever overwritten."""
+    """Each member's (observation, action) pairs of its teacher (the search oracle or trained actors), the targets
+    of the behaviour-cloning term: the teacher's own warm-up steps and its labels of states the member's actor drove
+    into (DAgger, Ross et al. 2011). Members are labelled in lock-step, so each holds the same count; none is ever
+    overwritten."""
 
     def __init__(self, members: int):
         if members < 1:
@@ -187,7 +188,7 @@ class Demonstrations:
         return self.count
 
     def add(self, observation: torch.Tensor, action: torch.Tensor) -> None:
-        """Store one pair per member: observation (members, obs_dim), the oracle's action (members, action_dim)."""
+        """Store one pair per member: observation (members, obs_dim), the teacher's action (members, action_dim)."""
         if self._observation is None:
             self._observation = observation.new_zeros(self.members, 1024, observation.shape[-1])
             self._action = action.new_zeros(self.members, 1024, action.shape[-1])
@@ -201,7 +202,7 @@ class Demonstrations:
     def sample(self, batch_size: int, generator: torch.Generator) -> TensorDictBase:
         """batch_size pairs of every member, uniformly with replacement: batch (members, batch_size)."""
         if not self.count:
-            raise ValueError("no demonstrations to sample: the search oracle has labelled no state yet")
+            raise ValueError("no demonstrations to sample: the teacher has labelled no state yet")
         index = (torch.rand(self.members, batch_size, generator=generator) * self.count).long()
         rows = torch.arange(self.members)[:, None]
         return TensorDict({"observation": self._observation[rows, index], "action": self._action[rows, index]},
