@@ -30,6 +30,7 @@ COMMANDS = {
     "learning-curve": "learning_curve.py",
     "paper-agents": "paper_agents.py",
     "avoidability": "avoidability.py",
+    "compare": "compare.py",
 }
 """Command name: script file in scripts/."""
 
