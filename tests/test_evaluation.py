@@ -336,10 +336,20 @@ def _living_descendants(pid: int) -> set[int]:
 def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tmp_path, stop):
     argv = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "pure_pursuit", "--track", TRACK, "--simulator",
             "kinematic", "--obstacles", "--laps", "100000", "--workers", "2", "--out", str(tmp_path), "--no-progress"]
-    # A session of its own: Ctrl-C reaches the whole process group, as in a terminal.
+    # A session of its own: Ctrl-C reaches the whole process group, as in a terminal. SIGINT as a terminal leaves
+    # it: a suite started in the background of a shell without job control inherits it ignored.
     process = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               text=True, cwd=REPO)
-    episodes = tmp_path / "episodes.csv"
+                               text=True, cwd=REPO, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        _stop_and_check(process, tmp_path / "episodes.csv", stop)
+    finally:
+        if process.poll() is None:  # a failed check leaves no evaluation of 100000 laps running
+            os.killpg(process.pid, signal.SIGKILL)
+        process.stderr.close()
+
+
+def _stop_and_check(process, episodes, stop):
+    """Stops the evaluation with `stop` once it has kept a few episodes, and checks what it leaves."""
     deadline = time.monotonic() + 120
     while not (episodes.is_file() and len(episodes.read_text().splitlines()) > 5) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -361,7 +371,6 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_leaves_no_worker_running(tm
         err = process.stderr.read()
         assert err == (f"evaluate.py: interrupted: {kept} finished episodes kept in {episodes}; the same command "
                        "(without --force) continues from them\n")
-    process.stderr.close()
 
 
 def test_stopping_a_pool_ends_its_workers_mid_episode():
