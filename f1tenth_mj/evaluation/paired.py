@@ -8,40 +8,19 @@ explain, which the spread of two completion rates over 1000 laps (about 0.7 poin
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 from scipy import stats
 
-from f1tenth_mj.evaluation.benchmark import EPISODE_FIELDS, Episode
-from f1tenth_mj.evaluation.results import EPISODES, REQUEST, SUMMARY
-from f1tenth_mj.rl.logs import CsvLog
+from f1tenth_mj.evaluation.results import read_finished
 
 SHARED = ("track", "simulator", "obstacles", "seed", "laps")
 """What two evaluations must share for their episode n to race the same squares."""
 
 
-def finished_evaluation(folder) -> tuple[dict, dict[str, list[Episode]]]:
-    """A finished evaluation's request and its episodes by agent (in the request's order); a ValueError naming
-    the folder if it holds none or an unfinished one."""
-    folder = Path(folder)
-    if not (folder / REQUEST).is_file():
-        raise ValueError(f"{folder} holds no evaluation ({REQUEST})")
-    if not (folder / SUMMARY).is_file():
-        raise ValueError(f"{folder} holds an unfinished evaluation (no {SUMMARY}): rerun its command to finish it")
-    request = json.loads((folder / REQUEST).read_text())
-    episodes: dict[str, list[Episode]] = {agent: [] for agent in request["agents"]}
-    for row in CsvLog(folder / EPISODES, EPISODE_FIELDS, float_digits=None).rows():
-        episode = Episode.from_row(row)
-        episodes[episode.agent].append(episode)
-    return request, episodes
-
-
 def paired_completion(folder_a, folder_b) -> dict:
     """A's and B's completion on the laps they share, the k-th agent of each paired (lap n against lap n), the
     laps only one completes, and McNemar's exact two-sided p-value of a difference."""
-    request_a, episodes_a = finished_evaluation(folder_a)
-    request_b, episodes_b = finished_evaluation(folder_b)
+    request_a, episodes_a = read_finished(folder_a)
+    request_b, episodes_b = read_finished(folder_b)
     for key in SHARED:
         if request_a.get(key) != request_b.get(key):
             raise ValueError(f"{folder_a} and {folder_b} race different laps: {key} {request_a.get(key)!r} "

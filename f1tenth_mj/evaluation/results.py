@@ -71,11 +71,8 @@ class ResultsFolder:
         self.path.mkdir(parents=True, exist_ok=True)
         if not (self.path / REQUEST).is_file():
             files.write_text(self.path / REQUEST, json.dumps(self.request, indent=2) + "\n")
-        self._log = CsvLog(self.path / EPISODES, EPISODE_FIELDS, float_digits=None)
-        finished: dict[str, list[Episode]] = {}
-        for row in self._log.rows():
-            episode = Episode.from_row(row)
-            finished.setdefault(episode.agent, []).append(episode)
+        self._log = _episodes_log(self.path)
+        finished = _by_agent(self._log, {})
         if finished:
             count = sum(map(len, finished.values()))
             log.warning(f"{self.path}: resuming the interrupted evaluation from its {count} finished episodes")
@@ -94,3 +91,26 @@ class ResultsFolder:
         self._log.rewrite([dataclasses.asdict(e) for e in episodes])
         files.write_text(self.path / SUMMARY, json.dumps(summary, indent=2) + "\n")
 
+
+def read_finished(path) -> tuple[dict, dict[str, list[Episode]]]:
+    """A finished evaluation's request and its episodes by agent, in the request's order; a ValueError naming the
+    folder if it holds no evaluation or an unfinished one."""
+    path = Path(path)
+    if not (path / REQUEST).is_file():
+        raise ValueError(f"{path} holds no evaluation ({REQUEST})")
+    if not (path / SUMMARY).is_file():
+        raise ValueError(f"{path} holds an unfinished evaluation (no {SUMMARY}): rerun its command to finish it")
+    request = json.loads((path / REQUEST).read_text())
+    return request, _by_agent(_episodes_log(path), {agent: [] for agent in request["agents"]})
+
+
+def _episodes_log(path: Path) -> CsvLog:
+    return CsvLog(path / EPISODES, EPISODE_FIELDS, float_digits=None)
+
+
+def _by_agent(log: CsvLog, episodes: dict[str, list[Episode]]) -> dict[str, list[Episode]]:
+    """The log's episodes appended to `episodes` by agent (an agent it lacks is added in the order met)."""
+    for row in log.rows():
+        episode = Episode.from_row(row)
+        episodes.setdefault(episode.agent, []).append(episode)
+    return episodes
