@@ -39,8 +39,8 @@ _STEP_FILE = re.compile(r"step_(\d+)\.pt")
 
 # The run identity a checkpoint must match to be resumed or evaluated as this run.
 META_KEYS = ("task", "track", "simulator", "obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic",
-             "privileged_actor", "privileged_head")
-META_DEFAULTS = {"privileged_critic": False, "privileged_actor": False, "privileged_head": False}
+             "privileged_actor", "privileged_head", "heads")
+META_DEFAULTS = {"privileged_critic": False, "privileged_actor": False, "privileged_head": False, "heads": 1}
 """What a checkpoint written before a META_KEY existed had for it."""
 
 
@@ -177,6 +177,12 @@ def load_checkpoint(path: Path, expected_meta: Mapping[str, Any] | None = None) 
     return state
 
 
+def head_states(state: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The networks' part of a checkpoint (loss, actor, optimisers, pending losses), head by head: an agent of
+    several heads (network.heads) keeps each head's under "heads", one of one head at the top level."""
+    return list(state["heads"]) if "heads" in state else [state]
+
+
 def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> dict[str, Any] | None:
     """Refill member's part of a PopulationReplay from the buffer saved with the checkpoint at `step` (weights only);
     returns the member's demonstrations saved beside it (`replay.Demonstrations.member_state`)."""
@@ -265,6 +271,9 @@ def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     """The CriticPolicy of a checkpoint file (identity checked as load_checkpoint): its twin critics, stacked as
     the population networks stack members."""
     state, meta, network = _load_for_acting(path, expected_meta)
+    if meta.get("heads", 1) > 1:
+        raise ValueError(f"checkpoint {path} has {meta['heads']} heads, each with its own critics: a critic policy "
+                         "reads one pair; evaluate its actors")
     if network.privileged:
         raise ValueError(f"checkpoint {path} has privileged critics, which read what no evaluation gives them: "
                          "its critics cannot act; evaluate its actor")
@@ -274,29 +283,43 @@ def load_critic_policy(path: Path, expected_meta: Mapping[str, Any] | None = Non
     return CriticPolicy(critic, meta, candidates)
 
 
-def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
-    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint)."""
+def _heads_policy(meta: Mapping[str, Any], actors: list[torch.nn.Module]):
+    """One head's actor as a Policy, several heads' as the MedianPolicy they drive their car by in training."""
+    policies = [Policy(actor, meta) for actor in actors]
+    return policies[0] if len(policies) == 1 else MedianPolicy(policies)
+
+
+def load_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy | MedianPolicy:
+    """The deterministic actor of a checkpoint file, ready to drive a task (identity checked as load_checkpoint);
+    an agent of several heads, the median of theirs."""
     state, meta, network = _load_for_acting(path, expected_meta)
-    actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
-    actor.load_state_dict(state["actor"])
-    return Policy(actor, meta)
+    actors = []
+    for head in head_states(state):
+        actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
+        actor.load_state_dict(head["actor"])
+        actors.append(actor)
+    return _heads_policy(meta, actors)
 
 
-def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy:
+def load_target_policy(path: Path, expected_meta: Mapping[str, Any] | None = None) -> Policy | MedianPolicy:
     """A diagnostic policy: the checkpoint's target actor (TD3's Polyak average of its actor, `tau` per update)
-    where its actor would drive; whether an averaged actor races better than the latest one."""
+    where its actor would drive (the median of its heads' target actors); whether an averaged actor races better
+    than the latest one."""
     state, meta, network = _load_for_acting(path, expected_meta)
-    actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
     prefix = "target_actor_network_params."
-    target = [value for key, value in state["loss"].items() if key.startswith(prefix) and key.endswith((".weight", ".bias"))]
-    # A population member's layers are stored as the stacked networks hold them, weight (in, out) and bias (1, out),
-    # in the actor's layer order (their names depend on what reads the observation first).
-    linears = [module for module in actor.modules() if isinstance(module, torch.nn.Linear)]
-    with torch.no_grad():
-        for linear, weight, bias in zip(linears, target[0::2], target[1::2], strict=True):
-            linear.weight.copy_(weight.T)
-            linear.bias.copy_(bias.reshape(-1))
-    return Policy(actor, meta)
+    actors = []
+    for head in head_states(state):
+        actor = make_actor(meta["obs_dim"], meta["action_dim"], network)
+        target = [value for key, value in head["loss"].items() if key.startswith(prefix) and key.endswith((".weight", ".bias"))]
+        # A population member's layers are stored as the stacked networks hold them, weight (in, out) and bias
+        # (1, out), in the actor's layer order (their names depend on what reads the observation first).
+        linears = [module for module in actor.modules() if isinstance(module, torch.nn.Linear)]
+        with torch.no_grad():
+            for linear, weight, bias in zip(linears, target[0::2], target[1::2], strict=True):
+                linear.weight.copy_(weight.T)
+                linear.bias.copy_(bias.reshape(-1))
+        actors.append(actor)
+    return _heads_policy(meta, actors)
 
 
 class MedianPolicy:

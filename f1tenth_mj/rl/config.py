@@ -157,6 +157,9 @@ class NetworkConfig:
     loss on every actor update), so the features the actor steers by learn where the squares are (auxiliary
     tasks, Jaderberg et al. 2017). Training only: the critics and the saved actor read the policy vector alone;
     0: no head."""
+    heads: int = 1
+    """Actor-critic heads per agent: one car, driven by the median of the heads' actions, whose transitions each
+    head trains on with its own twin critics (an ensemble within one run's steps; head j drawn as seed + 1000 j)."""
     init_from: str = ""
     """RUN_DIR:STEP, a checkpoint whose actor and critics (targets included) and privileged head a new run starts
     from instead of freshly drawn ones (a population folder: each member its own task and seed's run there); ""
@@ -259,6 +262,7 @@ class TrainConfig:
             "optim.updates_per_step": self.optim.updates_per_step,
             "optim.n_step": self.optim.n_step,
             "optim.exploration_hold": self.optim.exploration_hold,
+            "network.heads": self.network.heads,
             "logging.checkpoint_every": self.logging.checkpoint_every,
             "logging.log_every": self.logging.log_every,
             "logging.curve_window": self.logging.curve_window,

@@ -21,7 +21,10 @@ each observation is the policy vector followed by the task's privileged observat
 room beside them), which the critics read whole and the actors cut off: an asymmetric actor-critic, whose
 actors race as any other run's; with `network.privileged_actor` the actors read it too, and with
 `network.privileged_head` the critics do not, but each actor update also trains a head on the actor's last
-hidden layer to predict it (an auxiliary task; the head is saved beside the actor, not in it). Each member keeps its
+hidden layer to predict it (an auxiliary task; the head is saved beside the actor, not in it). With
+`network.heads`, a member is several actor-critic heads on one car: the car steps by the median of their actions
+(plus the member's noise), and every head stores the car's transition and the teacher's label, then trains on
+mini-batches of its own (an ensemble trained within one run's steps, which evaluates as the same median). Each member keeps its
 own run folder: config, episodes.csv, updates.csv and checkpoints that evaluate and resume like a single run's.
 A checkpoint holds, for its member, everything needed to continue exactly, its running episode included
 (replayed from its seeded start on resume).
@@ -73,6 +76,9 @@ RECENT = 100
 # The config sections a population shares: only the environment (task, track, simulator, seed) may differ.
 SHARED_SECTIONS = ("collector", "replay_buffer", "network", "optim", "logging")
 
+HEAD_SEED_STRIDE = 1000
+"""Head j of a member of seed s draws its networks as a member of seed s + HEAD_SEED_STRIDE * j (head 0 as s)."""
+
 
 def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, Any]:
     """The identity a checkpoint of this run carries (task, track, simulator, network shape)."""
@@ -88,6 +94,7 @@ def run_meta(config: TrainConfig, obs_dim: int, action_dim: int) -> dict[str, An
         "privileged_critic": config.network.privileged_critic,
         "privileged_actor": config.network.privileged_actor,
         "privileged_head": config.network.privileged_head > 0,
+        "heads": config.network.heads,
     }
 
 
@@ -210,6 +217,10 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     torch.set_num_threads(1)  # small networks: one thread is fastest and keeps runs reproducible
     shared, members = configs[0], len(configs)
     seeds = [c.env.seed for c in configs]
+    heads = shared.network.heads
+    # Network i is head i % heads of member i // heads: a member's observation, label and transition go to each.
+    of_member = torch.arange(members).repeat_interleave(heads)
+    network_seeds = [seed + HEAD_SEED_STRIDE * j for seed in seeds for j in range(heads)]
 
     states = None
     counters = {"steps": 0, "updates": 0, "episodes": [0] * members}
@@ -236,14 +247,14 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         # The oracle reads its task's state, not the vector it is handed.
         oracle = shared.collector.teacher + ("_in_sight" if shared.collector.oracle_in_sight else "")
         teachers = [make_oracle(oracle, member, margin=shared.collector.oracle_margin) for member in env.envs]
-    loss, target_updater = make_population_loss(shared.optim, shared.network, seeds, obs_dim, action_dim)
+    loss, target_updater = make_population_loss(shared.optim, shared.network, network_seeds, obs_dim, action_dim)
     actor = loss.actor_network  # shares its parameters with the loss: every update shows in it
     single_actor = make_actor(obs_dim, action_dim, shared.network)  # the layout a member's actor is saved in
-    head = PrivilegedHead(seeds, shared.network) if shared.network.privileged_head else None
+    head = PrivilegedHead(network_seeds, shared.network) if shared.network.privileged_head else None
     actor_optim, critic_optim = make_optimizers(shared.optim, loss, head)
     capacity = min(shared.replay_buffer.buffer_size, shared.collector.steps)
-    buffer = PopulationReplay(members, capacity, seed=seeds[0], priority_alpha=shared.optim.priority_alpha)
-    demonstrations = Demonstrations(members)
+    buffer = PopulationReplay(len(network_seeds), capacity, seed=seeds[0], priority_alpha=shared.optim.priority_alpha)
+    demonstrations = Demonstrations(len(network_seeds))
     noise = ExplorationNoise(
         shared.optim.exploration_kind, shared.optim.exploration_noise, seeds, action_dim,
         hold=shared.optim.exploration_hold, theta=shared.optim.exploration_theta,
@@ -253,15 +264,16 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     if states is None and shared.network.init_from:
         # Another run's networks, of this shape, on any task, track or simulator: a fine-tuning's start.
         shape = ("obs_dim", "action_dim", "hidden_sizes", "activation", "privileged_critic", "privileged_actor",
-                 "privileged_head")
+                 "privileged_head", "heads")
         starts = [
             checkpoint.load_checkpoint(checkpoint.member_checkpoint(shared.network.init_from, c.env.task, c.env.seed),
                                        {key: metas[k][key] for key in shape})
             for k, c in enumerate(configs)
         ]  # fmt: skip
-        loss.load_state_dict(stack_loss_states([s["loss"] for s in starts]))
+        parts = [part for start in starts for part in checkpoint.head_states(start)]
+        loss.load_state_dict(stack_loss_states([part["loss"] for part in parts]))
         if head is not None:
-            head.load_state_dict(stack_loss_states([s["privileged_head"] for s in starts]))
+            head.load_state_dict(stack_loss_states([part["privileged_head"] for part in parts]))
     torch.manual_seed(seeds[0])  # TD3Loss's target smoothing noise
     if states is None:
         td = env.reset()
@@ -270,18 +282,20 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         saved = []
         for k, (state, run_dir) in enumerate(zip(states, run_dirs)):
             checkpoint.check_meta(state["meta"], metas[k], checkpoint.checkpoint_path(run_dir, resume_step))
-            saved.append(checkpoint.restore_member_replay(buffer, k, run_dir, resume_step))
+            for network in range(k * heads, (k + 1) * heads):
+                saved.append(checkpoint.restore_member_replay(buffer, network, run_dir, resume_step))
             if state["counters"].get("demonstrations", 0) and saved[-1] is None:
                 raise ValueError(f"{checkpoint.replay_path(run_dir, resume_step)} was saved before demonstrations were "
                                  "kept beside the replay: its behaviour cloning cannot resume; train the run anew")
             noise.load_member_state(k, state["noise"])
             env.restore(k, state["episode"])
         demonstrations.load_members(saved)
-        loss.load_state_dict(stack_loss_states([s["loss"] for s in states]))
+        parts = [part for state in states for part in checkpoint.head_states(state)]
+        loss.load_state_dict(stack_loss_states([part["loss"] for part in parts]))
         if head is not None:
-            head.load_state_dict(stack_loss_states([s["privileged_head"] for s in states]))
-        actor_optim.load_state_dict(stack_optimizer_states([s["actor_optim"] for s in states], axis=0))
-        critic_optim.load_state_dict(stack_optimizer_states([s["critic_optim"] for s in states], axis=1))
+            head.load_state_dict(stack_loss_states([part["privileged_head"] for part in parts]))
+        actor_optim.load_state_dict(stack_optimizer_states([part["actor_optim"] for part in parts], axis=0))
+        critic_optim.load_state_dict(stack_optimizer_states([part["critic_optim"] for part in parts], axis=1))
         buffer.set_generator_state(states[0]["replay_rng"])
         torch.set_rng_state(states[0]["torch_rng"])
         td = env.current()
@@ -301,30 +315,38 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
 
     def save():
         loss_state, actor_optim_state, critic_optim_state = loss.state_dict(), actor_optim.state_dict(), critic_optim.state_dict()
+
+        def head_state(network: int) -> dict[str, Any]:
+            return {
+                "loss": member_loss_state(loss_state, network),
+                "actor": member_actor_state(loss, network, single_actor),
+                **({"privileged_head": member_loss_state(head.state_dict(), network)} if head is not None else {}),
+                "actor_optim": member_optimizer_state(actor_optim_state, network, axis=0),
+                "critic_optim": member_optimizer_state(critic_optim_state, network, axis=1),
+                "pending_losses": {
+                    "critic": torch.stack(critic_losses)[:, network] if critic_losses else torch.zeros(0),
+                    "actor": torch.stack(actor_losses)[:, network] if actor_losses else torch.zeros(0),
+                },
+            }
+
         for k, run_dir in enumerate(run_dirs):
             episode = env.member_state(k)
             episode["return"] = float(running_return[k])
+            networks = [head_state(network) for network in range(k * heads, (k + 1) * heads)]
             state = {
                 "meta": metas[k],
                 "config": configs[k].to_dict(),
                 "counters": {"steps": counters["steps"], "updates": counters["updates"], "episodes": counters["episodes"][k],
                              "demonstrations": len(demonstrations)},
                 "population": {"runs": [str(d) for d in run_dirs], "member": k},
-                "loss": member_loss_state(loss_state, k),
-                "actor": member_actor_state(loss, k, single_actor),
-                **({"privileged_head": member_loss_state(head.state_dict(), k)} if head is not None else {}),
-                "actor_optim": member_optimizer_state(actor_optim_state, k, axis=0),
-                "critic_optim": member_optimizer_state(critic_optim_state, k, axis=1),
+                **(networks[0] if heads == 1 else {"heads": networks}),
                 "torch_rng": torch.get_rng_state(),
                 "replay_rng": buffer.generator_state(),
                 "noise": noise.member_state(k),
                 "episode": episode,
-                "pending_losses": {
-                    "critic": torch.stack(critic_losses)[:, k] if critic_losses else torch.zeros(0),
-                    "actor": torch.stack(actor_losses)[:, k] if actor_losses else torch.zeros(0),
-                },
             }
-            replay = {**buffer.member_state(k), "demonstrations": demonstrations.member_state(k)}
+            # Every head of a member holds the same transitions and labels: one copy is saved.
+            replay = {**buffer.member_state(k * heads), "demonstrations": demonstrations.member_state(k * heads)}
             checkpoint.save_checkpoint(run_dir, counters["steps"], state, replay)
             plot_training_curve(run_dir / "episodes.csv", run_dir / "training_curve.png", shared.logging.curve_window, configs[k].env.task)
 
@@ -332,8 +354,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
     every_log, every_checkpoint = shared.logging.log_every, shared.logging.checkpoint_every
     critic_losses, actor_losses = [], []
     if states is not None:
-        critic_losses = list(torch.stack([s["pending_losses"]["critic"] for s in states], dim=1))
-        actor_losses = list(torch.stack([s["pending_losses"]["actor"] for s in states], dim=1))
+        critic_losses = list(torch.stack([part["pending_losses"]["critic"] for part in parts], dim=1))
+        actor_losses = list(torch.stack([part["pending_losses"]["actor"] for part in parts], dim=1))
     steps_at_start = counters["steps"]
     bar = tqdm.tqdm(total=total, initial=counters["steps"], unit="step", disable=not shared.logging.progress_bar, dynamic_ncols=True)
     while counters["steps"] < total:
@@ -342,20 +364,21 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         if searching or labelling:
             vectors = td["observation"][:, :obs_dim].numpy()
             labels = np.stack([teacher(vector) for teacher, vector in zip(teachers, vectors)])
-            demonstrations.add(td["observation"], torch.as_tensor(labels, dtype=torch.float32))
+            demonstrations.add(td["observation"][of_member], torch.as_tensor(labels, dtype=torch.float32)[of_member])
         with torch.no_grad():
             if searching:
                 action = labels
             elif counters["steps"] < warmup and shared.collector.warmup_policy == "uniform":
                 action = noise.uniform()
             else:
-                greedy = actor(td.select("observation").unsqueeze(1))["action"].squeeze(1).numpy()
+                greedy = actor(td.select("observation")[of_member].unsqueeze(1))["action"].squeeze(1).numpy()
+                greedy = np.median(greedy.reshape(members, heads, -1), axis=1)  # checkpoint.MedianPolicy's
                 action = np.clip(greedy + noise.sample(), -1.0, 1.0)
         td["action"] = torch.as_tensor(action, dtype=torch.float32)
         td, td_next = env.step_and_maybe_reset(td)
         counters["steps"] += 1
         after = td["next"]
-        buffer.extend(td.select(*BUFFER_KEYS), keep=after["physics_failure"].reshape(-1) < 0.5)
+        buffer.extend(td.select(*BUFFER_KEYS)[of_member], keep=(after["physics_failure"].reshape(-1) < 0.5)[of_member])
 
         running_return += after["reward"].reshape(-1).numpy()
         running_length += 1
@@ -403,8 +426,10 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         done = counters["steps"] >= total
         if counters["steps"] % every_log == 0 or done:
             if critic_losses:
-                critic_mean = torch.stack(critic_losses).mean(0)
-                actor_mean = torch.stack(actor_losses).mean(0) if actor_losses else torch.full((members,), float("nan"))
+                # A member's losses: its heads' mean.
+                critic_mean = torch.stack(critic_losses).reshape(-1, members, heads).mean((0, 2))
+                actor_mean = (torch.stack(actor_losses).reshape(-1, members, heads).mean((0, 2)) if actor_losses
+                              else torch.full((members,), float("nan")))
                 for k, log in enumerate(updates_logs):
                     row = {
                         "step": counters["steps"],
