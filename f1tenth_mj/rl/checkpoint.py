@@ -1,8 +1,9 @@
 """Checkpoints of a training run, and the trained policy read back from one.
 
 A run folder holds `checkpoints/step_<N>.pt` (networks, target networks, optimisers, counters, torch's
-random state; small, one kept per checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer and the
-search oracle's demonstrations, kept for the two newest checkpoints). Both hold tensors and plain types only,
+random state; an agent of several heads keeps each head's networks under "heads"; small, one kept per
+checkpoint) and `checkpoints/replay_<N>.pt` (the replay buffer and the search oracle's demonstrations, kept for
+the two newest checkpoints). Both hold tensors and plain types only,
 so they load with `torch.load(weights_only=True)`. Each file is written to a temporary file and renamed, the
 step file after its replay buffer, and the previous pair stays until the new one is complete: a resume starts
 from the newest pair that reads back whole, and says so when that is not the newest.
