@@ -184,11 +184,13 @@ def head_states(state: Mapping[str, Any]) -> list[Mapping[str, Any]]:
     return list(state["heads"]) if "heads" in state else [state]
 
 
-def restore_member_replay(buffer, member: int, run_dir: Path, step: int) -> dict[str, Any] | None:
-    """Refill member's part of a PopulationReplay from the buffer saved with the checkpoint at `step` (weights only);
-    returns the member's demonstrations saved beside it (`replay.Demonstrations.member_state`)."""
+def restore_member_replay(buffer, members: range, run_dir: Path, step: int) -> dict[str, Any] | None:
+    """Refill the parts `members` of a PopulationReplay (an agent's heads: one each) from the buffer saved with the
+    checkpoint at `step` (weights only, read once); returns the demonstrations saved beside it
+    (`replay.Demonstrations.member_state`)."""
     state = torch.load(replay_path(run_dir, step), weights_only=True)
-    buffer.load_member_state(member, state)
+    for member in members:
+        buffer.load_member_state(member, state)
     return state.get("demonstrations")
 
 

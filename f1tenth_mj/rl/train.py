@@ -282,8 +282,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
         saved = []
         for k, (state, run_dir) in enumerate(zip(states, run_dirs)):
             checkpoint.check_meta(state["meta"], metas[k], checkpoint.checkpoint_path(run_dir, resume_step))
-            for network in range(k * heads, (k + 1) * heads):
-                saved.append(checkpoint.restore_member_replay(buffer, network, run_dir, resume_step))
+            saved += [checkpoint.restore_member_replay(buffer, range(k * heads, (k + 1) * heads), run_dir, resume_step)] * heads
             if state["counters"].get("demonstrations", 0) and saved[-1] is None:
                 raise ValueError(f"{checkpoint.replay_path(run_dir, resume_step)} was saved before demonstrations were "
                                  "kept beside the replay: its behaviour cloning cannot resume; train the run anew")
@@ -315,6 +314,8 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
 
     def save():
         loss_state, actor_optim_state, critic_optim_state = loss.state_dict(), actor_optim.state_dict(), critic_optim.state_dict()
+        pending_critic = torch.stack(critic_losses) if critic_losses else torch.zeros(0, len(network_seeds))
+        pending_actor = torch.stack(actor_losses) if actor_losses else torch.zeros(0, len(network_seeds))
 
         def head_state(network: int) -> dict[str, Any]:
             return {
@@ -323,10 +324,7 @@ def train_population(configs: Sequence[TrainConfig], run_dirs: Sequence[Path], r
                 **({"privileged_head": member_loss_state(head.state_dict(), network)} if head is not None else {}),
                 "actor_optim": member_optimizer_state(actor_optim_state, network, axis=0),
                 "critic_optim": member_optimizer_state(critic_optim_state, network, axis=1),
-                "pending_losses": {
-                    "critic": torch.stack(critic_losses)[:, network] if critic_losses else torch.zeros(0),
-                    "actor": torch.stack(actor_losses)[:, network] if actor_losses else torch.zeros(0),
-                },
+                "pending_losses": {"critic": pending_critic[:, network], "actor": pending_actor[:, network]},
             }
 
         for k, run_dir in enumerate(run_dirs):
