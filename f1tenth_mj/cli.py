@@ -31,6 +31,7 @@ COMMANDS = {
     "paper-agents": "paper_agents.py",
     "avoidability": "avoidability.py",
     "compare": "compare.py",
+    "crash-sites": "crash_sites.py",
 }
 """Command name: script file in scripts/."""
 

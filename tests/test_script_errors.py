@@ -73,6 +73,7 @@ CASES = [
     ("sim2real", ["--track", TRACK, "--agents", "{empty_run}", "--out", "{tmp}/out"], "has no checkpoints yet"),
     ("sim2real", ["--track", TRACK, "--laps", "0", "--out", "{tmp}/out"], "--laps: must be >= 1"),
     ("compare", ["{tmp}/missing", "{tmp}/other"], "{tmp}/missing holds no evaluation (evaluation.json)"),
+    ("crash_sites", ["{tmp}/missing"], "{tmp}/missing holds no evaluation (evaluation.json)"),
     ("avoidability", ["--teacher", "search"], "--teacher search labels an agent's laps: give --agent RUN_DIR[:STEP]"),
     ("reproduce", ["--track", "{tmp}/missing.yaml", "--out", "{tmp}/out"], "missing.yaml: map file not found"),
     ("reproduce", ["--quick", "--tasks", "no_such_task", "--out", "{tmp}/out"], "'no_such_task'"),
