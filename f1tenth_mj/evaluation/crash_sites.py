@@ -19,8 +19,9 @@ from f1tenth_mj.evaluation.results import read_finished
 
 
 def crash_sites(folders, bins: int = 20) -> dict:
-    """The crashes of every agent of the finished evaluations `folders` (which must race the same laps) in `bins`
-    equal stretches of the lap, and the laps every agent fails with the square each ended at."""
+    """The crashes (every lap that ends short of a lap: timeouts too) of every agent of the finished evaluations
+    `folders` (which must race the same laps) in `bins` equal stretches of the lap, and the laps every agent fails
+    with the square each ended at."""
     if bins < 1:
         raise ValueError(f"bins must be at least 1, got {bins}")
     if not folders:
