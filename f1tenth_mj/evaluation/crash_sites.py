@@ -14,7 +14,7 @@ import numpy as np
 
 from f1tenth_mj.evaluation.avoidability import side_gaps
 from f1tenth_mj.evaluation.benchmark import Evaluator, Setup
-from f1tenth_mj.evaluation.paired import SHARED
+from f1tenth_mj.evaluation.paired import check_same_laps
 from f1tenth_mj.evaluation.results import read_finished
 
 
@@ -26,23 +26,19 @@ def crash_sites(folders, bins: int = 20) -> dict:
         raise ValueError(f"bins must be at least 1, got {bins}")
     if not folders:
         raise ValueError("crash_sites needs at least one evaluation folder")
-    requests, laps_by_agent = [], []
+    first, laps_by_agent = None, []
     for folder in folders:
         request, episodes = read_finished(folder)
-        first = requests[0] if requests else request
-        for key in SHARED:
-            if request.get(key) != first.get(key):
-                raise ValueError(f"{folders[0]} and {folder} race different laps: {key} {first.get(key)!r} "
-                                 f"against {request.get(key)!r}")
+        first = first or request
+        check_same_laps(folders[0], first, folder, request)
         if not request.get("obstacles"):
             raise ValueError(f"{folder} raced without obstacles: there are no squares to end at")
-        requests.append(request)
         laps_by_agent += [{e.episode: e for e in laps} for laps in episodes.values()]
     shared = sorted(set.intersection(*(set(laps) for laps in laps_by_agent)))
     crashes = [laps[n] for laps in laps_by_agent for n in shared if laps[n].outcome != "completed"]
     counts, edges = np.histogram(np.clip([e.progress for e in crashes], 0.0, 1.0), bins=bins, range=(0.0, 1.0))
     failed = [n for n in shared if all(laps[n].outcome != "completed" for laps in laps_by_agent)]
-    evaluator = _evaluator(requests[0]) if failed else None
+    evaluator = _evaluator(first) if failed else None
     return {
         "folders": [str(folder) for folder in folders],
         "agents": len(laps_by_agent),

@@ -16,15 +16,21 @@ SHARED = ("track", "simulator", "obstacles", "seed", "laps")
 """What two evaluations must share for their episode n to race the same squares."""
 
 
+def check_same_laps(folder_a, request_a: dict, folder_b, request_b: dict) -> None:
+    """Refuses, naming both folders and the first setting of SHARED they differ in, two evaluations (their
+    requests) whose episode n does not race the same squares."""
+    for key in SHARED:
+        if request_a.get(key) != request_b.get(key):
+            raise ValueError(f"{folder_a} and {folder_b} race different laps: {key} {request_a.get(key)!r} "
+                             f"against {request_b.get(key)!r}")
+
+
 def paired_completion(folder_a, folder_b) -> dict:
     """A's and B's completion on the laps they share, the k-th agent of each paired (lap n against lap n), the
     laps only one completes, and McNemar's exact two-sided p-value of a difference."""
     request_a, episodes_a = read_finished(folder_a)
     request_b, episodes_b = read_finished(folder_b)
-    for key in SHARED:
-        if request_a.get(key) != request_b.get(key):
-            raise ValueError(f"{folder_a} and {folder_b} race different laps: {key} {request_a.get(key)!r} "
-                             f"against {request_b.get(key)!r}")
+    check_same_laps(folder_a, request_a, folder_b, request_b)
     if len(episodes_a) != len(episodes_b):
         raise ValueError(f"{folder_a} holds {len(episodes_a)} agents and {folder_b} {len(episodes_b)}: "
                          "pairing takes the k-th agent of each")
